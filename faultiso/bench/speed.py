@@ -161,7 +161,7 @@ class StageClock:
         self._wrap(eng, "RobustSystem", "robust fit")
         self._wrap(eng, "fit", "robust fit")
         self._wrap(eng, "compare_min", "tolerance test")
-        self._wrap(eng, "interval", "intervals")
+        self._wrap(eng, "profile_intervals", "intervals")
         self._wrap(eng, "isolate", "isolation")
         self._wrap(eng, "fit_quality", "residual checks")
         self._wrap(ident, "separation_advice", "report (advice, assembly)")

@@ -26,10 +26,11 @@ import numpy as np
 from scipy import stats
 
 from faultiso.estimate.fit_quality import FitQuality, fit_quality
-from faultiso.estimate.intervals import Interval, interval
+from faultiso.estimate.intervals import Interval, profile_intervals
 from faultiso.estimate.isolate import RawFinding, isolate
 from faultiso.estimate.noise import NoiseEstimate, estimate_noise
-from faultiso.estimate.problem import Attempt, LadderExhausted, RobustSystem, compare_min, fit
+from faultiso.estimate.problem import Attempt, LadderExhausted, compare_min, fit
+from faultiso.estimate.system import RobustSystem
 from faultiso.model.identifiability import Identifiability, identifiability, tolerance_vector
 from faultiso.model.sensitivity import Sensitivity
 
@@ -202,23 +203,22 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
         trail += test.trail
         f_tol = test.upper if not test.above else test.lower
 
-        # Intervals of identifiable parameters and of group combinations.
-        intervals: dict[int, Interval] = {}
+        # Intervals of identifiable parameters and of group combinations, all together.
         hidden = set(analysis.grouped) | set(analysis.unobservable)
-        for i, p in enumerate(params):
-            if p in hidden:
-                continue
-            iv = interval(sysm, np.eye(n)[i], f_best, delta, lo, hi, start=best.z, route=settings.route)
-            trail += iv.trail
-            intervals[i] = iv
-        group_intervals: dict[str, Interval] = {}
+        shown = [i for i, p in enumerate(params) if p not in hidden]
+        cs = [np.eye(n)[i] for i in shown]
         for g in analysis.groups:
             c = np.zeros(n)
             for m, w in zip(g.members, g.weights, strict=True):
                 c[params.index(m)] = w
-            iv = interval(sysm, c, f_best, delta, lo, hi, start=best.z, route=settings.route)
+            cs.append(c)
+        ivs = profile_intervals(sysm, np.array(cs).reshape(len(cs), n), f_best, delta, lo, hi, start=best.z,
+                                route=settings.route) if cs else []
+        for iv in ivs:
             trail += iv.trail
-            group_intervals[g.name] = iv
+        intervals: dict[int, Interval] = dict(zip(shown, ivs[:len(shown)], strict=True))
+        group_intervals: dict[str, Interval] = {g.name: iv for g, iv in
+                                                zip(analysis.groups, ivs[len(shown):], strict=True)}
 
         findings: tuple[RawFinding, ...] = ()
         selected: tuple[int, ...] = ()

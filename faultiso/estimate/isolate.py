@@ -23,15 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from faultiso.estimate.problem import (
-    Attempt,
-    Comparison,
-    FrozenModel,
-    RobustSystem,
-    compare_min,
-    fit,
-    newton_polish,
-)
+from faultiso.estimate.newton import FrozenModel, newton_polish
+from faultiso.estimate.problem import Attempt, Comparison, compare_min, fit
+from faultiso.estimate.system import RobustSystem
 
 
 @dataclass(frozen=True)

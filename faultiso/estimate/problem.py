@@ -42,6 +42,8 @@ import numpy as np
 from scipy import sparse
 
 from faultiso.errors import SolverError
+from faultiso.estimate.newton import FrozenModel, frank_wolfe_bound, newton_polish
+from faultiso.estimate.system import RobustSystem, huber
 
 #: Relative tolerance of the independent numpy checks [-].
 CHECK_RTOL = 1e-6
@@ -60,7 +62,8 @@ _FORCED_FAILURES: set[str] = set()
 def forced_solver_failures(*steps: str):
     """Make the named ladder steps fail, to test the fallback ladder.
 
-    Steps: "clarabel", "clarabel-retry", "scs".
+    Steps: "newton" (the exact numpy iteration, and every certified shortcut built on
+    it), "clarabel", "clarabel-retry", "scs".
     """
     old = set(_FORCED_FAILURES)
     _FORCED_FAILURES.update(steps)
@@ -71,10 +74,9 @@ def forced_solver_failures(*steps: str):
         _FORCED_FAILURES.update(old)
 
 
-def huber(r: np.ndarray, m: float) -> np.ndarray:
-    """Huber's loss ρ_M(r), elementwise (r² inside ±M, 2M|r| − M² outside)."""
-    a = np.abs(r)
-    return np.where(a <= m, r * r, 2.0 * m * a - m * m)
+def step_forced(step: str) -> bool:
+    """Whether the test hook :func:`forced_solver_failures` has made ``step`` fail."""
+    return step in _FORCED_FAILURES
 
 
 @dataclass(frozen=True)
@@ -121,56 +123,6 @@ class Solution:
     dual_bound: float | None
     trail: tuple[Attempt, ...]
     outliers: np.ndarray = field(repr=False)
-
-
-class RobustSystem:
-    """The scaled system ỹ ≈ Ã z with Huber threshold M, and its Gram form.
-
-    Parameters
-    ----------
-    a : ndarray (m, n) — Ã, rows in noise units, columns per tolerance
-    y : ndarray (m,) — ỹ in noise units
-    huber_m : float — Huber threshold [noise σ]
-    """
-
-    def __init__(self, a: np.ndarray, y: np.ndarray, huber_m: float):
-        a = np.ascontiguousarray(a, dtype=float)
-        y = np.ascontiguousarray(y, dtype=float)
-        if a.ndim != 2 or y.shape != (a.shape[0],):
-            raise ValueError(f"a must be (m, n) and y (m,); got {a.shape} and {y.shape}")
-        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(y))):
-            # Never let NaN or inf reach a solver.
-            raise SolverError("the scaled system holds NaN or inf; the record should have been rejected "
-                              "by validation", code="non_finite_system")
-        if not np.isfinite(huber_m) or huber_m <= 0:
-            raise ValueError(f"huber_m must be positive and finite; got {huber_m}")
-        self.a = a
-        self.y = y
-        self.m = float(huber_m)
-        self.gram = a.T @ a
-        self.abs_a_t = np.abs(a).T  # for the scale of KKT checks
-        self.aty = a.T @ y
-        self.yty = float(y @ y)
-        self.rows, self.n = a.shape
-
-    def residual(self, z: np.ndarray) -> np.ndarray:
-        return self.y - self.a @ z
-
-    def objective(self, z: np.ndarray) -> float:
-        """Σ ρ_M(ỹ − Ã z), on every row."""
-        return float(huber(self.residual(z), self.m).sum())
-
-    def initial_active_set(self, start: np.ndarray | None = None) -> np.ndarray:
-        """Outlier candidates before a solve: rows far from ``start`` (default: the
-        least-squares fit), where the new solution is expected to lie near."""
-        if start is None:
-            try:
-                start = np.linalg.lstsq(self.a, self.y, rcond=None)[0]
-            except np.linalg.LinAlgError:
-                start = np.zeros(self.n)
-        r = self.residual(np.asarray(start, dtype=float))
-        scale = 1.4826 * np.median(np.abs(r)) if r.size else 1.0
-        return np.nonzero(np.abs(r) > max(self.m, self.m * scale))[0]
 
 
 # ----------------------------------------------------------------------------------------
@@ -432,144 +384,6 @@ def _check(sys: RobustSystem, z, lo, hi, *, f_max=None) -> str:
     return ""
 
 
-def _kkt_from(sys: RobustSystem, z, r, g, lo, hi) -> float:
-    """KKT violation at z, from its residual r and gradient g (see :func:`kkt_residual`)."""
-    at_lo = z <= lo + 1e-12 * (1 + np.abs(lo))
-    at_hi = z >= hi - 1e-12 * (1 + np.abs(hi))
-    viol = np.where(at_lo, np.minimum(g, 0.0), np.where(at_hi, np.maximum(g, 0.0), g))
-    scale = 1.0 + float(np.max(sys.abs_a_t @ np.abs(np.clip(r, -sys.m, sys.m)), initial=0.0))
-    return float(np.max(np.abs(viol), initial=0.0) / scale)
-
-
-def _gradient(sys: RobustSystem, r, tl):
-    inl = np.abs(r) <= sys.m
-    psi = np.where(inl, 2.0 * r, 2.0 * sys.m * np.sign(r))
-    return inl, -(sys.a.T @ psi) - tl
-
-
-def kkt_residual(sys: RobustSystem, z: np.ndarray, lo, hi, tilt=None) -> float:
-    """Largest violation of the KKT conditions of min Σρ_M − tiltᵀz s.t. lo ≤ z ≤ hi at z.
-
-    The projected gradient: a free coordinate needs ∂f/∂zᵢ = 0, one at its lower bound
-    ∂f/∂zᵢ ≥ 0, one at its upper bound ∂f/∂zᵢ ≤ 0.  Relative to the gradient's scale
-    (the sum of the magnitudes of its terms).
-    """
-    r = sys.residual(z)
-    _, g = _gradient(sys, r, np.zeros(sys.n) if tilt is None else np.asarray(tilt, dtype=float))
-    return _kkt_from(sys, z, r, g, lo, hi)
-
-
-def _line_search(phi, z, f, step, lo, hi):
-    """Backtracking along a projected step; (None, None) when no decrease is found."""
-    t = 1.0
-    for _ in range(40):
-        z_new = np.clip(z + t * step, lo, hi)
-        f_new = phi(z_new)
-        if f_new <= f + 1e-12 * (1 + abs(f)):
-            return z_new, f_new
-        t *= 0.5
-    return None, None
-
-
-def _ray_search(sys: RobustSystem, z, f, step, lo, hi, tl, r, phi):
-    """Exact minimisation of the loss along z + t·step, 0 ≤ t ≤ min(t_box, 4).
-
-    Along a ray the Huber loss is a convex piecewise quadratic in t, so its derivative
-    φ'(t) = −Σ ψ(rᵢ − t dᵢ) dᵢ − tiltᵀstep (d = Ã·step) is non-decreasing and
-    piecewise linear; bisection on its sign finds the minimiser using only O(m) work per
-    probe (no new product with Ã).  Returns (None, None) if step is not a descent
-    direction.
-    """
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_up = np.where(step > 0, (hi - z) / step, np.where(step < 0, (lo - z) / step, np.inf))
-    t_max = float(min(np.min(t_up, initial=np.inf), 4.0))
-    if not np.isfinite(t_max) or t_max <= 0:
-        return None, None
-    d = sys.a @ step
-    lin = float(tl @ step)
-    m2 = 2.0 * sys.m
-
-    def dphi(t):
-        return float(-(np.clip(2.0 * (r - t * d), -m2, m2) @ d) - lin)
-
-    if dphi(0.0) >= 0:
-        return None, None
-    a_t, b_t = 0.0, t_max
-    if dphi(b_t) <= 0:
-        t = b_t
-    else:
-        for _ in range(60):
-            mid = 0.5 * (a_t + b_t)
-            if dphi(mid) > 0:
-                b_t = mid
-            else:
-                a_t = mid
-            if b_t - a_t <= 1e-13 * max(1.0, b_t):
-                break
-        t = 0.5 * (a_t + b_t)
-    z_new = np.clip(z + t * step, lo, hi)
-    f_new = phi(z_new)
-    if f_new > f + 1e-12 * (1 + abs(f)):
-        return None, None
-    return z_new, f_new
-
-
-def newton_polish(sys: RobustSystem, z: np.ndarray, lo, hi, max_iter: int = 30, tilt=None, stop=None):
-    """Exact active-set Newton iterations from z for min Σρ_M − tiltᵀz s.t. lo ≤ z ≤ hi.
-
-    With the inlier set I (|r| ≤ M), the outlier signs s and the active bounds fixed,
-    the loss is quadratic and its minimum over the free coordinates solves
-    2 G_I[F, F] δ_F = −∇f_F (the "floor" route of the diagnosis issue §8).  Iterated until
-    nothing changes; returns (z, kkt_residual) or (None, inf) when it does not settle.
-    A backtracking step keeps the loss decreasing.  ``stop(z, f, g)``, when given, is
-    asked at every iterate (loss f, gradient g) and ends the iteration early with
-    (z, nan) when it returns True — for callers that only need a bound.
-    """
-    tl = np.zeros(sys.n) if tilt is None else np.asarray(tilt, dtype=float)
-
-    def phi(x):
-        return sys.objective(x) - float(tl @ x)
-
-    z = np.clip(np.asarray(z, dtype=float), lo, hi)
-    f = phi(z)
-    for _ in range(max_iter):
-        r = sys.residual(z)
-        inl, g = _gradient(sys, r, tl)
-        res = _kkt_from(sys, z, r, g, lo, hi)
-        if res <= 1e-10:
-            return z, res
-        if stop is not None and stop(z, f, g):
-            return z, float("nan")
-        at_lo = (z <= lo + 1e-12 * (1 + np.abs(lo))) & (g > 0)
-        at_hi = (z >= hi - 1e-12 * (1 + np.abs(hi))) & (g < 0)
-        free = ~(at_lo | at_hi)
-        out = ~inl
-        h = 2.0 * (sys.gram - sys.a[out].T @ sys.a[out]) if out.any() else 2.0 * sys.gram
-        step = np.zeros(sys.n)
-        if free.any():
-            step[free] = -np.linalg.lstsq(h[np.ix_(free, free)], g[free], rcond=1e-12)[0]
-        z_new, f_new = _ray_search(sys, z, f, step, lo, hi, tl, r, phi)
-        if z_new is None:
-            z_new, f_new = _line_search(phi, z, f, step, lo, hi)
-        if z_new is None:
-            # At a kink the Newton direction may not descend: take a projected-gradient
-            # step along which the loss is minimised exactly, and carry on.
-            d = np.where(free, -g, 0.0)
-            z_new, f_new = _ray_search(sys, z, f, d, lo, hi, tl, r, phi)
-            if z_new is None:
-                curv = float(d @ h @ d)
-                d = d * (float(d @ d) / curv if curv > 0 else 1.0)
-                z_new, f_new = _line_search(phi, z, f, d, lo, hi)
-            if z_new is None:
-                return (z, res) if res <= 1e-7 else (None, float("inf"))
-        if np.max(np.abs(z_new - z), initial=0.0) <= 1e-15 * (1 + np.max(np.abs(z), initial=0.0)):
-            res = kkt_residual(sys, z_new, lo, hi, tilt)
-            return (z_new, res) if res <= 1e-7 else (None, float("inf"))
-        z, f = z_new, f_new
-    res = kkt_residual(sys, z, lo, hi, tilt)
-    return (z, res) if res <= 1e-7 else (None, float("inf"))
-
-
 def _solve(sys: RobustSystem, kind: str, lo, hi, route: str, **kw) -> Solution:
     lo = np.asarray(lo, dtype=float)
     hi = np.asarray(hi, dtype=float)
@@ -577,14 +391,31 @@ def _solve(sys: RobustSystem, kind: str, lo, hi, route: str, **kw) -> Solution:
         raise ValueError("bounds must be finite with lo ≤ hi; placeholder bounds drive Clarabel to "
                          "inaccurate answers")
     trail: list[Attempt] = []
-    steps = kw.pop("steps", None) or ("clarabel", "clarabel-retry", "scs")
+    plain_fit = kind == "fit" and kw.get("l1_weight", 0.0) == 0.0
+    default = (("newton",) if plain_fit and route == "gram" else ()) + ("clarabel", "clarabel-retry", "scs")
+    steps = kw.pop("steps", None) or default
     start = kw.pop("start", None)
-    active = (sys.initial_active_set(start) if route == "gram" else None)
+    active = None
     for step in steps:
         use_route = "cvxpy" if (step == "scs" or route == "cvxpy") else "gram"
         if step in _FORCED_FAILURES:
             trail.append(Attempt(step, use_route, "forced_failure", False, "forced by test hook"))
             continue
+        if step == "newton":
+            # The exact active-set Newton iteration (faultiso.estimate.newton), accepted only
+            # at a point whose KKT conditions hold on every row.
+            z0 = _least_squares_start(sys, lo, hi) if start is None else np.clip(start, lo, hi)
+            z, res = newton_polish(sys, z0, lo, hi, max_iter=100)
+            if z is None:
+                trail.append(Attempt(step, "gram", "not_converged", False, "no KKT point in 100 iterations"))
+                continue
+            trail.append(Attempt(step, "gram", "kkt", True, f"KKT residual {res:.1e}"))
+            r = sys.residual(z)
+            f = float(huber(r, sys.m).sum())
+            return Solution(z=z, objective=f, value=f, dual_bound=None, trail=tuple(trail),
+                            outliers=np.nonzero(np.abs(r) > sys.m)[0])
+        if active is None and use_route == "gram":
+            active = sys.initial_active_set(start)
         try:
             if use_route == "gram":
                 z, value, status, dual, active = _gram_rounds(sys, kind, lo, hi, active, step, start=start, **kw)
@@ -630,6 +461,15 @@ def _solve(sys: RobustSystem, kind: str, lo, hi, route: str, **kw) -> Solution:
                         value=float(value), dual_bound=None if dual is None else float(dual),
                         trail=tuple(trail), outliers=np.nonzero(np.abs(r) > sys.m)[0])
     raise LadderExhausted(trail)
+
+
+def _least_squares_start(sys: RobustSystem, lo, hi) -> np.ndarray:
+    """The least-squares fit of every row, clipped to the bounds (zero if it fails)."""
+    try:
+        z = np.linalg.lstsq(sys.a, sys.y, rcond=None)[0]
+    except np.linalg.LinAlgError:
+        z = np.zeros(sys.n)
+    return np.clip(z, lo, hi)
 
 
 def _gram_rounds(sys, kind, lo, hi, active, step, start=None, **kw):
@@ -774,60 +614,6 @@ class Comparison:
     trail: tuple
 
 
-def frank_wolfe_bound(sys: RobustSystem, z: np.ndarray, lo, hi) -> float:
-    """A lower bound on min over the box of Σρ_M, from convexity at z.
-
-    f(z') ≥ f(z) + ∇f(z)ᵀ(z' − z) for every z' (f is convex and C¹), and the right side
-    is minimised over the box coordinate by coordinate (Frank & Wolfe 1956; the bound
-    is the "Frank–Wolfe gap").  Computed in numpy, independently of any solver.
-    """
-    r = sys.residual(z)
-    psi = np.where(np.abs(r) <= sys.m, 2.0 * r, 2.0 * sys.m * np.sign(r))
-    g = -(sys.a.T @ psi)
-    step = np.minimum(g * (lo - z), g * (hi - z))
-    return float(huber(r, sys.m).sum() + step.sum())
-
-
-def _box_qp(h: np.ndarray, q: np.ndarray, lo, hi, z0, max_iter: int = 50) -> np.ndarray:
-    """min zᵀHz − 2qᵀz over a box, by an active-set Newton iteration in n dimensions."""
-    z = np.clip(np.asarray(z0, dtype=float), lo, hi)
-    for _ in range(max_iter):
-        g = 2.0 * (h @ z - q)
-        at_lo = (z <= lo) & (g > 0)
-        at_hi = (z >= hi) & (g < 0)
-        free = ~(at_lo | at_hi)
-        if not free.any():
-            break
-        step = np.zeros_like(z)
-        step[free] = -np.linalg.lstsq(2.0 * h[np.ix_(free, free)], g[free], rcond=1e-12)[0]
-        z_new = np.clip(z + step, lo, hi)
-        if np.max(np.abs(z_new - z), initial=0.0) <= 1e-14 * (1.0 + np.max(np.abs(z), initial=0.0)):
-            break
-        z = z_new
-    return z
-
-
-class FrozenModel:
-    """The loss with every row's class frozen at a point z*: a quadratic in n dimensions.
-
-    Inlier rows (|r| ≤ M at z*) stay quadratic and outlier rows linear with their sign, so
-    f_model(z) = zᵀG_I z − 2(b_I + M c_O)ᵀz + const, from n × n data only.  Its minimiser
-    over a box is a cheap candidate point for :func:`compare_min`, whose bounds are then
-    computed on the true loss.
-    """
-
-    def __init__(self, sys: RobustSystem, z_star: np.ndarray):
-        r = sys.residual(z_star)
-        out = np.abs(r) > sys.m
-        a_o = sys.a[out]
-        self.h = sys.gram - a_o.T @ a_o
-        self.q = (sys.aty - a_o.T @ sys.y[out]) + sys.m * (a_o.T @ np.sign(r[out]))
-        self.z_star = np.asarray(z_star, dtype=float)
-
-    def argmin(self, lo, hi) -> np.ndarray:
-        return _box_qp(self.h, self.q, lo, hi, np.clip(self.z_star, lo, hi))
-
-
 def compare_min(sys: RobustSystem, lo, hi, threshold: float, *, start=None, route: str = "gram",
                 model: FrozenModel | None = None) -> Comparison:
     """Decide whether the best robust fit within [lo, hi] has loss above ``threshold``.
@@ -841,7 +627,7 @@ def compare_min(sys: RobustSystem, lo, hi, threshold: float, *, start=None, rout
     lo = np.asarray(lo, dtype=float)
     hi = np.asarray(hi, dtype=float)
     trail: list[Attempt] = []
-    if route == "gram" and model is not None and "clarabel" not in _FORCED_FAILURES:
+    if route == "gram" and model is not None and "newton" not in _FORCED_FAILURES:
         zq = model.argmin(lo, hi)
         upper = sys.objective(zq)
         lower = frank_wolfe_bound(sys, zq, lo, hi)
@@ -850,7 +636,7 @@ def compare_min(sys: RobustSystem, lo, hi, threshold: float, *, start=None, rout
                                  "bounds on the true loss at the frozen-class minimiser"))
             return Comparison(bool(lower > threshold), lower, upper, zq, False, tuple(trail))
         start = zq
-    if route == "gram" and "clarabel" not in _FORCED_FAILURES:
+    if route == "gram" and "newton" not in _FORCED_FAILURES:
         z0 = np.clip(np.zeros(sys.n) if start is None else np.asarray(start, dtype=float), lo, hi)
 
         def decided(zz, f, g):

@@ -34,15 +34,16 @@ def test_stage_clock_restores_the_engine():
     import faultiso.estimate.engine as eng
     import faultiso.model.sensitivity as sens
 
-    before = (eng.fit, eng.interval, sens.sensitivity_matrix)
+    before = (eng.fit, eng.profile_intervals, sens.sensitivity_matrix)
     with StageClock():
         assert eng.fit is not before[0]
-    assert (eng.fit, eng.interval, sens.sensitivity_matrix) == before
+    assert (eng.fit, eng.profile_intervals, sens.sensitivity_matrix) == before
 
 
 def test_the_four_huber_routes_agree():
     """Naive cvxpy, DPP, direct Clarabel and faultiso's Gram route solve one program."""
-    from faultiso.estimate.problem import RobustSystem, fit
+    from faultiso.estimate.problem import fit
+    from faultiso.estimate.system import RobustSystem
 
     rng = np.random.default_rng(3)
     a = rng.normal(size=(120, 4)) * 5

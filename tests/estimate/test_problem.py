@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from faultiso.estimate import problem
+from faultiso.estimate import newton, problem, system
 from faultiso.estimate.engine import huber_correction
 from faultiso.estimate.intervals import ellipsoid_interval, interval
 from faultiso.estimate.noise import detect_quantum, estimate_noise
@@ -23,7 +23,7 @@ def spiky_system(seed: int, m: int = 400, n: int = 6, spikes: int = 10, fault: f
     y = a @ z + rng.normal(size=m)
     idx = rng.choice(m, spikes, replace=False)
     y[idx] += rng.choice([-1, 1], spikes) * rng.uniform(50, 500, spikes)
-    return problem.RobustSystem(a, y, 3.0), n
+    return system.RobustSystem(a, y, 3.0), n
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -34,7 +34,7 @@ def test_gram_fit_agrees_with_cvxpy_reference_on_spiky_data(seed):
         ref = problem.fit(sys, lo, hi, route="cvxpy")
         assert fast.objective == pytest.approx(ref.objective, rel=1e-7, abs=1e-6)
         np.testing.assert_allclose(fast.z, ref.z, atol=2e-4)
-        assert problem.kkt_residual(sys, fast.z, lo, hi) < 1e-7
+        assert newton.kkt_residual(sys, fast.z, lo, hi) < 1e-7
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -70,7 +70,7 @@ def test_frank_wolfe_bound_never_exceeds_the_minimum(seed, box):
     lo, hi = -box * np.ones(n), box * np.ones(n)
     exact = problem.fit(sys, lo, hi).objective
     z = np.random.default_rng(seed).uniform(lo, hi)
-    assert problem.frank_wolfe_bound(sys, z, lo, hi) <= exact + 1e-6 * (1 + exact)
+    assert newton.frank_wolfe_bound(sys, z, lo, hi) <= exact + 1e-6 * (1 + exact)
 
 
 @settings(max_examples=10, deadline=None)

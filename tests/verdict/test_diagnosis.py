@@ -15,6 +15,7 @@ from verdict_records import make_record
 
 import faultiso
 from faultiso.estimate import problem
+from faultiso.estimate.system import RobustSystem
 from faultiso.verdict.diagnosis import Diagnoser, diagnose
 
 SCHEMA = json.loads(resources.files("faultiso.verdict").joinpath("diagnosis.schema.json").read_text())
@@ -119,41 +120,61 @@ def test_larger_planted_fault_never_turns_fail_into_pass(diagnoser, name, size, 
     assert large.verdict != "PASS"
 
 
+LADDER = ("newton", "clarabel", "clarabel-retry", "scs")
+
+
 def test_every_ladder_step_forced_to_fail_gives_inconclusive(diagnoser):
     df = make_record({"gyro_drift_y": 0.03})
-    with problem.forced_solver_failures("clarabel", "clarabel-retry", "scs"):
+    with problem.forced_solver_failures(*LADDER):
         d = check_schema(diagnoser.diagnose(df))
     assert d.verdict == "INCONCLUSIVE"
     assert d.provenance["solver_status"] == "failed"
     steps = {a["step"] for a in d.provenance["status_trail"]}
-    assert {"clarabel", "clarabel-retry", "scs"} <= steps
+    assert set(LADDER) <= steps
     assert any("No solver reached an accepted optimal solution" in n for n in d.notes)
 
 
-@pytest.mark.parametrize("forced, used", [(("clarabel",), "clarabel-retry"),
-                                          (("clarabel", "clarabel-retry"), "scs")])
-def test_ladder_falls_back_to_the_next_step(forced, used):
+@pytest.mark.parametrize("forced", [(), ("newton",), ("newton", "clarabel"), ("newton", "clarabel", "clarabel-retry")])
+def test_ladder_falls_back_to_the_next_step(forced):
     rng = np.random.default_rng(0)
     a = rng.normal(size=(200, 4))
     y = a @ np.array([0.3, -0.5, 0.2, 0.1]) + rng.normal(size=200)
-    sys = problem.RobustSystem(a, y, 3.0)
+    y[::37] += 40.0                                   # spikes, so the robust loss matters
+    sys = RobustSystem(a, y, 3.0)
+    lo, hi = -np.ones(4) * 5, np.ones(4) * 5
+    reference = problem.fit(sys, lo, hi, route="cvxpy")
     with problem.forced_solver_failures(*forced):
-        sol = problem.fit(sys, -np.ones(4) * 5, np.ones(4) * 5)
-    assert sol.trail[-1].step == used and sol.trail[-1].accepted
+        sol = problem.fit(sys, lo, hi)
+    assert sol.trail[-1].step == LADDER[len(forced)] and sol.trail[-1].accepted
     assert [t.status for t in sol.trail[:-1]] == ["forced_failure"] * len(forced)
+    # Every step reaches the same optimum as the reference formulation.
+    assert sol.objective == pytest.approx(reference.objective, rel=1e-7, abs=1e-6)
+
+
+def test_every_ladder_step_forced_on_a_diagnosis_falls_back_to_the_same_verdict(diagnoser):
+    df = make_record({"gyro_drift_y": 0.03}, seed=5)
+    base = diagnoser.diagnose(df)
+    with problem.forced_solver_failures("newton"):
+        slow = check_schema(diagnoser.diagnose(df))
+    assert slow.verdict == base.verdict == "FAIL"
+    assert "newton" not in {a["step"] for a in slow.provenance["status_trail"] if a["accepted"]}
+    fast_iv = base.parameters.set_index("name")[["interval_low", "interval_high"]]
+    slow_iv = slow.parameters.set_index("name")[["interval_low", "interval_high"]]
+    np.testing.assert_allclose(slow_iv.to_numpy(dtype=float), fast_iv.to_numpy(dtype=float), atol=1e-3,
+                               equal_nan=True)
 
 
 def test_ladder_exhausted_raises_solver_error():
-    sys = problem.RobustSystem(np.eye(3), np.ones(3), 3.0)
-    with problem.forced_solver_failures("clarabel", "clarabel-retry", "scs"), \
+    sys = RobustSystem(np.eye(3), np.ones(3), 3.0)
+    with problem.forced_solver_failures(*LADDER), \
             pytest.raises(faultiso.SolverError, match="no solver on the fallback ladder"):
         problem.fit(sys, -np.ones(3), np.ones(3))
 
 
 def test_placeholder_bounds_and_nonfinite_data_never_reach_a_solver():
     with pytest.raises(faultiso.SolverError, match="NaN or inf"):
-        problem.RobustSystem(np.eye(2), np.array([1.0, np.nan]), 3.0)
-    sys = problem.RobustSystem(np.eye(2), np.ones(2), 3.0)
+        RobustSystem(np.eye(2), np.array([1.0, np.nan]), 3.0)
+    sys = RobustSystem(np.eye(2), np.ones(2), 3.0)
     with pytest.raises(ValueError, match="bounds must be finite"):
         problem.fit(sys, np.array([-np.inf, -1.0]), np.ones(2))
 

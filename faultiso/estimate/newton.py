@@ -1,0 +1,302 @@
+"""Exact active-set Newton iterations on the Huber loss over a box, in numpy.
+
+This is the diagnosis issue's "floor" (§8): with the class of every row fixed —
+inlier (|r| ≤ M, quadratic) or outlier (linear, with its sign) — the loss is a
+quadratic in n dimensions whose data are n × n (the Gram matrix of the inlier rows and
+a vector), so each Newton step is a bound-constrained quadratic program of n
+variables.  The step is followed by an exact line search of the true loss, which is
+piecewise quadratic along a ray, and the classes are re-read at the new point; the
+iteration ends at a point that satisfies the KKT conditions of the true loss, checked
+on every row (the same idea as the finite Newton algorithms for Huber regression of
+Madsen & Nielsen, BIT 30 (1990) 682–699).  The loss is convex, so a KKT point is its
+minimum: the check certifies the answer independently of how it was found.
+
+Also here, because they are numpy certificates of the same loss:
+:func:`frank_wolfe_bound` (a lower bound on the minimum over a box) and
+:class:`FrozenModel` (the loss with classes frozen at a point, for cheap candidates).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from faultiso.estimate.system import RobustSystem, huber, huber_slope
+
+#: KKT violation below which a point is accepted as the exact minimum [relative].
+KKT_TOL = 1e-10
+#: KKT violation still accepted when the iteration can make no further progress [relative].
+KKT_TOL_STALLED = 1e-7
+
+
+# ----------------------------------------------------------------------------------------
+# The n-dimensional step: a box-constrained quadratic program
+# ----------------------------------------------------------------------------------------
+
+def _solve_psd(h: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """A solution of h x = rhs for symmetric positive semidefinite h (least norm if singular)."""
+    try:
+        x = np.linalg.solve(h, rhs)
+        if np.all(np.isfinite(x)):
+            return x
+    except np.linalg.LinAlgError:
+        pass
+    return np.linalg.lstsq(h, rhs, rcond=1e-12)[0]
+
+
+def box_qp(h: np.ndarray, b: np.ndarray, lo, hi, z0, max_iter: int | None = None) -> np.ndarray:
+    """Minimise zᵀHz − 2bᵀz over lo ≤ z ≤ hi, for symmetric positive semidefinite H.
+
+    The primal active-set method (Nocedal & Wright, *Numerical Optimization*, 2nd ed.,
+    2006, §16.5, Algorithm 16.3) with bounds as the only constraints: minimise over the
+    free coordinates with the others held at their bounds; step until a bound blocks
+    (it joins the working set); at a stationary point, release the bound whose
+    multiplier has the wrong sign; stop when none has.  Where H restricted to the free
+    coordinates is singular and the gradient has a component in its null space, the
+    objective decreases linearly along that component, which is followed to the first
+    bound.  n is the number of parameters (≤ a few tens), so every solve is tiny.
+    Bounds with lo = hi pin their coordinate.
+    """
+    b = np.asarray(b, dtype=float)
+    lo = np.asarray(lo, dtype=float)
+    hi = np.asarray(hi, dtype=float)
+    n = b.size
+    z = np.clip(np.asarray(z0, dtype=float), lo, hi)
+    # A coordinate with a zero diagonal has a zero row and column (H is PSD): the objective
+    # is linear in it, −2bᵢzᵢ, so it goes to the bound that b's sign picks (or stays).
+    dead = np.diag(h) <= 0.0
+    if dead.any():
+        z[dead] = np.where(b[dead] > 0, hi[dead], np.where(b[dead] < 0, lo[dead], z[dead]))
+    pinned = (lo >= hi) | dead
+    fixed = pinned | (z <= lo) | (z >= hi)
+    tol = 1e-12 * (float(np.max(np.abs(np.diag(h)), initial=0.0)) * (1.0 + float(np.max(np.abs(z), initial=0.0)))
+                   + float(np.max(np.abs(b), initial=0.0)) + 1e-300)
+    stationary = False
+    for _ in range(max_iter or 6 * n + 20):
+        g = h @ z - b                      # half the gradient
+        ray = False
+        d = np.zeros(n)
+        if not stationary:
+            free = np.flatnonzero(~fixed)
+            if free.size:
+                hff = h[np.ix_(free, free)]
+                gf = g[free]
+                d_f = _solve_psd(hff, -gf)
+                miss = gf + hff @ d_f      # the part of −g the free block cannot reach
+                if np.linalg.norm(miss) > 1e-9 * (np.linalg.norm(gf) + 1e-300):
+                    d_f, ray = -miss, True
+                d[free] = d_f
+            stationary = not ray and float(np.max(np.abs(d), initial=0.0)) <= 1e-14 * (
+                1.0 + float(np.max(np.abs(z), initial=0.0)))
+        if stationary:
+            # Multipliers of the bounds in the working set must be ≥ 0.
+            mult = np.where(z <= lo, g, -g)
+            mult[~fixed | pinned] = np.inf
+            j = int(np.argmin(mult))
+            if mult[j] >= -tol:
+                return z
+            fixed[j] = False
+            stationary = False
+            continue
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_b = np.where(d > 0, (hi - z) / d, np.where(d < 0, (lo - z) / d, np.inf))
+        j = int(np.argmin(t_b))
+        t_max = float(t_b[j])
+        if ray and not np.isfinite(t_max):
+            return z                        # unbounded below: impossible in a finite box
+        alpha = t_max if ray else min(1.0, t_max)
+        z = np.clip(z + alpha * d, lo, hi)
+        if alpha >= t_max:
+            z[j] = hi[j] if d[j] > 0 else lo[j]
+            fixed[j] = True
+        else:
+            stationary = True               # a full Newton step: stationary on this working set
+    return z
+
+
+# ----------------------------------------------------------------------------------------
+# The line search: exact along a ray
+# ----------------------------------------------------------------------------------------
+
+def ray_min(m: float, r: np.ndarray, d: np.ndarray, lin: float, t_max: float) -> float:
+    """The t in [0, t_max] that minimises φ(t) = Σ ρ_M(rᵢ − t dᵢ) − t·lin, exactly.
+
+    φ is convex and piecewise quadratic: its derivative φ'(t) = −Σ ψ_M(rᵢ − t dᵢ) dᵢ − lin
+    is non-decreasing and piecewise linear, with a kink where a row crosses ±M, and a
+    slope of 2 Σ dᵢ² over the rows inside ±M.  The kinks in (0, t_max) are sorted; the
+    slope of each piece follows from the rows that enter or leave the inlier band
+    there, and φ' is integrated piece by piece to its zero.  O(m) work plus a sort of
+    the kinks.  Returns 0 when φ'(0) ≥ 0 (no descent).
+    """
+    dphi0 = float(-(huber_slope(r, m) @ d) - lin)
+    if not dphi0 < 0:
+        return 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_plus = (r - m) / d
+        t_minus = (r + m) / d
+    ok_p = (t_plus > 0) & (t_plus < t_max)
+    ok_m = (t_minus > 0) & (t_minus < t_max)
+    crossing = ok_p | ok_m
+    first = np.where(ok_p & ok_m, np.minimum(t_plus, t_minus), np.where(ok_p, t_plus, t_minus))
+    t_first = float(np.min(first[crossing], initial=t_max))
+    tau = 0.5 * t_first
+    inside0 = np.abs(r - tau * d) <= m
+    d2 = 2.0 * d * d
+    kappa0 = float(d2[inside0].sum())
+    if not crossing.any():
+        kinks = np.zeros(0)
+        deltas = np.zeros(0)
+    else:
+        idx = np.flatnonzero(crossing)
+        sign0 = np.where(inside0[idx], -1.0, 1.0) * d2[idx]      # first crossing: leave or enter
+        t1 = first[idx]
+        both = ok_p[idx] & ok_m[idx]
+        t2 = np.maximum(t_plus[idx], t_minus[idx])[both]
+        kinks = np.concatenate([t1, t2])
+        deltas = np.concatenate([sign0, -sign0[both]])
+        order = np.argsort(kinks, kind="stable")
+        kinks, deltas = kinks[order], deltas[order]
+    edges = np.concatenate([[0.0], kinks, [t_max]])
+    slopes = kappa0 + np.concatenate([[0.0], np.cumsum(deltas)])
+    slopes = np.maximum(slopes, 0.0)                               # rounding of the running sum
+    at_edges = dphi0 + np.concatenate([[0.0], np.cumsum(slopes * np.diff(edges))])
+    hit = np.flatnonzero(at_edges[1:] >= 0.0)
+    if hit.size == 0:
+        return float(t_max)
+    k = int(hit[0])
+    if slopes[k] <= 0.0:
+        return float(edges[k])
+    return float(min(edges[k] - at_edges[k] / slopes[k], edges[k + 1]))
+
+
+# ----------------------------------------------------------------------------------------
+# KKT conditions and the Newton iteration
+# ----------------------------------------------------------------------------------------
+
+def _gradient(sys: RobustSystem, r: np.ndarray, tilt: np.ndarray) -> np.ndarray:
+    """∇(Σρ_M(ỹ − Ãz) − tiltᵀz) from the residual r."""
+    return -(sys.a.T @ huber_slope(r, sys.m)) - tilt
+
+
+def _gradient_scale(sys: RobustSystem, r: np.ndarray) -> float:
+    """The scale of the gradient's terms, 1 + maxⱼ Σᵢ |ãᵢⱼ| |ψ(rᵢ)|/2, for relative KKT checks."""
+    return 1.0 + float(np.max(sys.abs_a_t @ np.minimum(np.abs(r), sys.m), initial=0.0))
+
+
+def _kkt_violation(z, g, lo, hi) -> float:
+    """Largest projected-gradient violation: a free coordinate needs gᵢ = 0, one at its
+    lower bound gᵢ ≥ 0, one at its upper bound gᵢ ≤ 0."""
+    at_lo = z <= lo + 1e-12 * (1 + np.abs(lo))
+    at_hi = z >= hi - 1e-12 * (1 + np.abs(hi))
+    viol = np.where(at_lo, np.minimum(g, 0.0), np.where(at_hi, np.maximum(g, 0.0), g))
+    return float(np.max(np.abs(viol), initial=0.0))
+
+
+def kkt_residual(sys: RobustSystem, z: np.ndarray, lo, hi, tilt=None) -> float:
+    """Largest violation of the KKT conditions of min Σρ_M − tiltᵀz s.t. lo ≤ z ≤ hi at z,
+    relative to the gradient's scale (the sum of the magnitudes of its terms)."""
+    r = sys.residual(z)
+    tl = np.zeros(sys.n) if tilt is None else np.asarray(tilt, dtype=float)
+    return _kkt_violation(z, _gradient(sys, r, tl), lo, hi) / _gradient_scale(sys, r)
+
+
+def frozen_quadratic(sys: RobustSystem, r: np.ndarray):
+    """(H, b) of the loss with every row's class frozen at residual r: zᵀHz − 2bᵀz + const.
+
+    Inlier rows (|r| ≤ M) contribute their Gram matrix; outlier rows the linear term of
+    2M s (ỹ − ãz), s their sign.  Only the outlier rows are touched: H = G − Ã_Oᵀ Ã_O.
+    """
+    out = np.flatnonzero(np.abs(r) > sys.m)
+    if out.size == 0:
+        return sys.gram, sys.aty
+    a_o = sys.a[out]
+    h = sys.gram - a_o.T @ a_o
+    b = sys.aty - a_o.T @ sys.y[out] + sys.m * (a_o.T @ np.sign(r[out]))
+    return h, b
+
+
+def newton_polish(sys: RobustSystem, z: np.ndarray, lo, hi, max_iter: int = 30, tilt=None, stop=None):
+    """Exact active-set Newton iterations from z for min Σρ_M − tiltᵀz s.t. lo ≤ z ≤ hi.
+
+    Each iteration minimises the frozen-class quadratic (:func:`frozen_quadratic`) over the
+    box (:func:`box_qp`), then searches the true loss exactly along the step
+    (:func:`ray_min`).  Returns (z, kkt_residual) at a point whose KKT violation is
+    ≤ ``KKT_TOL`` (the exact minimum), or (None, inf) when it does not settle.
+    ``stop(z, f, g)``, when given, is asked at every iterate (loss f, gradient g) and
+    ends the iteration early with (z, nan) when it returns True — for callers that only
+    need a bound.
+    """
+    lo = np.asarray(lo, dtype=float)
+    hi = np.asarray(hi, dtype=float)
+    tl = np.zeros(sys.n) if tilt is None else np.asarray(tilt, dtype=float)
+    z = np.clip(np.asarray(z, dtype=float), lo, hi)
+    r = sys.residual(z)
+    scale = _gradient_scale(sys, r)
+    res = np.inf
+    for _ in range(max_iter):
+        g = _gradient(sys, r, tl)
+        res = _kkt_violation(z, g, lo, hi) / scale
+        if res <= KKT_TOL:
+            return z, res
+        if stop is not None and stop(z, float(huber(r, sys.m).sum() - tl @ z), g):
+            return z, float("nan")
+        h, b = frozen_quadratic(sys, r)
+        step = box_qp(h, b + 0.5 * tl, lo, hi, z) - z
+        d = sys.a @ step
+        t = ray_min(sys.m, r, d, float(tl @ step), 1.0)
+        if t <= 0.0:
+            # At a kink the frozen model's step may not descend: minimise exactly along the
+            # projected gradient instead.
+            at_lo = (z <= lo) & (g > 0)
+            at_hi = (z >= hi) & (g < 0)
+            step = np.where(at_lo | at_hi, 0.0, -g)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t_b = np.where(step > 0, (hi - z) / step, np.where(step < 0, (lo - z) / step, np.inf))
+            t_cap = float(np.min(t_b, initial=np.inf))
+            if not np.isfinite(t_cap):
+                break
+            d = sys.a @ step
+            t = ray_min(sys.m, r, d, float(tl @ step), t_cap)
+            if t <= 0.0:
+                break
+        z_new = np.clip(z + t * step, lo, hi)
+        if np.array_equal(z_new, z):
+            break
+        z = z_new
+        r = sys.residual(z)
+    g = _gradient(sys, r, tl)
+    res = _kkt_violation(z, g, lo, hi) / scale
+    return (z, res) if res <= KKT_TOL_STALLED else (None, float("inf"))
+
+
+# ----------------------------------------------------------------------------------------
+# Certificates and cheap candidates
+# ----------------------------------------------------------------------------------------
+
+def frank_wolfe_bound(sys: RobustSystem, z: np.ndarray, lo, hi) -> float:
+    """A lower bound on min over the box of Σρ_M, from convexity at z.
+
+    f(z') ≥ f(z) + ∇f(z)ᵀ(z' − z) for every z' (f is convex and C¹), and the right side
+    is minimised over the box coordinate by coordinate (Frank & Wolfe 1956; the bound
+    is the "Frank–Wolfe gap").  Computed in numpy, independently of any solver.
+    """
+    r = sys.residual(z)
+    g = -(sys.a.T @ huber_slope(r, sys.m))
+    step = np.minimum(g * (lo - z), g * (hi - z))
+    return float(huber(r, sys.m).sum() + step.sum())
+
+
+class FrozenModel:
+    """The loss with every row's class frozen at a point z*: a quadratic in n dimensions.
+
+    Inlier rows (|r| ≤ M at z*) stay quadratic and outlier rows linear with their sign,
+    from n × n data only (:func:`frozen_quadratic`).  Its minimiser over a box is a
+    cheap candidate point for :func:`faultiso.estimate.problem.compare_min`, whose
+    bounds are then computed on the true loss.
+    """
+
+    def __init__(self, sys: RobustSystem, z_star: np.ndarray):
+        self.z_star = np.asarray(z_star, dtype=float)
+        self.h, self.q = frozen_quadratic(sys, sys.residual(self.z_star))
+
+    def argmin(self, lo, hi) -> np.ndarray:
+        return box_qp(self.h, self.q, lo, hi, np.clip(self.z_star, lo, hi))

@@ -1,0 +1,85 @@
+"""The exact numpy iteration: its box QP against scipy's bounded least squares, its line
+search against a direct scalar minimisation, and the Newton iteration against the cvxpy
+reference formulation.  Reference values come from scipy.optimize (lsq_linear, BVLS;
+minimize_scalar, bounded Brent) and cvxpy with Clarabel."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import lsq_linear, minimize_scalar
+
+from faultiso.estimate import newton, problem
+from faultiso.estimate.system import RobustSystem, huber
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 100_000), st.integers(1, 12), st.booleans(), st.floats(0.05, 3.0))
+def test_box_qp_matches_bounded_least_squares(seed, n, dead_column, box):
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(3 * n + 2, n)) * rng.uniform(0.1, 10.0, n)
+    if dead_column:
+        a[:, 0] = 0.0                                      # an unobservable parameter
+    y = rng.normal(size=a.shape[0]) * 5.0
+    lo = -box * rng.uniform(0.5, 1.5, n)
+    hi = box * rng.uniform(0.5, 1.5, n)
+    z = newton.box_qp(a.T @ a, a.T @ y, lo, hi, rng.uniform(lo, hi))
+    ref = lsq_linear(a, y, bounds=(lo, hi), method="bvls", tol=1e-12)
+    assert np.all(z >= lo) and np.all(z <= hi)
+    f, f_ref = np.sum((a @ z - y) ** 2), np.sum((a @ ref.x - y) ** 2)
+    assert f <= f_ref + 1e-9 * (1.0 + f_ref)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 100_000), st.floats(0.1, 4.0), st.floats(-5.0, 5.0))
+def test_ray_min_is_the_exact_minimiser_along_the_ray(seed, t_max, lin):
+    rng = np.random.default_rng(seed)
+    m = 3.0
+    r = rng.normal(size=60) * 3.0
+    d = rng.normal(size=60) * 2.0
+
+    def phi(t):
+        return float(huber(r - t * d, m).sum() - t * lin)
+
+    t = newton.ray_min(m, r, d, lin, t_max)
+    ref = minimize_scalar(phi, bounds=(0.0, t_max), method="bounded", options={"xatol": 1e-12})
+    assert 0.0 <= t <= t_max
+    assert phi(t) <= min(ref.fun, phi(0.0), phi(t_max)) + 1e-9 * (1.0 + abs(ref.fun))
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("tilted", [False, True])
+def test_newton_reaches_the_reference_optimum_on_spiky_data(seed, tilted):
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(300, 5)) * rng.uniform(1, 20, 5)
+    y = a @ rng.uniform(-1.5, 1.5, 5) + rng.normal(size=300)
+    y[rng.choice(300, 9, replace=False)] += rng.choice([-1, 1], 9) * rng.uniform(30, 300, 9)
+    sys = RobustSystem(a, y, 3.0)
+    lo, hi = -np.ones(5), np.ones(5)
+    tilt = rng.normal(size=5) * 50.0 if tilted else None
+    z, res = newton.newton_polish(sys, np.zeros(5), lo, hi, max_iter=100, tilt=tilt)
+    assert z is not None and res <= newton.KKT_TOL
+    import cvxpy as cp
+
+    x = cp.Variable(5)
+    v = cp.Variable(300)
+    obj = cp.sum_squares(sys.y - sys.a @ x - v) + 2 * sys.m * cp.norm1(v)
+    if tilted:
+        obj = obj - tilt @ x
+    prob = cp.Problem(cp.Minimize(obj), [x >= lo, x <= hi])
+    prob.solve(solver=cp.CLARABEL)
+    f = sys.objective(z) - (0.0 if tilt is None else float(tilt @ z))
+    assert f <= prob.value + 1e-6 * (1.0 + abs(prob.value))
+
+
+def test_newton_is_the_first_step_of_the_ladder_for_a_plain_fit():
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(100, 3))
+    sys = RobustSystem(a, a @ np.array([0.2, -0.1, 0.4]) + rng.normal(size=100), 3.0)
+    sol = problem.fit(sys, -np.ones(3), np.ones(3))
+    assert [t.step for t in sol.trail] == ["newton"] and sol.trail[0].status == "kkt"
+    # The L1-penalised fit (the selection program) is Clarabel's.
+    sparse = problem.fit(sys, -np.ones(3) * 5, np.ones(3) * 5, l1_weight=4.0)
+    assert sparse.trail[-1].step == "clarabel"
