@@ -3,16 +3,22 @@
 The data's path through an audit::
 
     INPUTS (files, folders, globs)
-      → reader thread: iter_records per file (one bad record never stops it),
-        DuplicateChecker across files, record_key per record
-      → engine (serial | local process pool | Dask): one Diagnoser per worker
+      → engine (serial | local process pool | Dask): each file read with iter_records
+        (one bad record never stops it; local: in the workers, a file each), every
+        item described by a small Head (record_key, digests), records diagnosed by one
+        Diagnoser per worker
+      → this process admits the heads in input order: DuplicateChecker across files,
+        the first occurrence of a record_key stands, later ones are copies
       → diagnoses/<record_key>.json, written atomically as each result arrives
       → results.parquet, errors.csv, duplicates.csv (input order)
       → trends.parquet (faultiso.fleet.trends), summary.json, audit.html
 
-Memory.  The audit holds at most ``2 × workers`` records (plus a small read-ahead
-queue) at any time, and per record only a few hundred bytes of metadata; the
-fleet is never loaded.  The final tables are built from the diagnosis files.
+Memory.  A local worker holds one record at a time; the serial and Dask engines
+read in this process and hold at most ``2 × workers`` records plus a small
+read-ahead queue.  Per record the audit keeps a few hundred bytes of metadata; the
+fleet is never loaded.  Heads of a file read ahead of an earlier, slower one wait
+in memory (a few hundred bytes each) until their turn.  The final tables are built
+from the diagnosis files.
 
 Keys.  ``config_hash`` is the SHA-256 of the profile's sha256, the faultiso
 version and the reading options; ``record_key`` is the SHA-256 of the record's
@@ -23,14 +29,11 @@ runs, so a diagnosis file on disk is the proof that its record is done.
 
 from __future__ import annotations
 
-import contextlib
 import glob
 import hashlib
 import json
 import os
-import queue
 import sys
-import threading
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -260,42 +263,6 @@ class AuditResult:
 
 
 # ----------------------------------------------------------------------------------------
-# The reader thread
-# ----------------------------------------------------------------------------------------
-
-_END = object()
-
-
-class _ReaderFailure:
-    def __init__(self, exc: BaseException):
-        self.exc = exc
-
-
-def _reader(paths: list[str], read_options: dict, out: queue.Queue, stop: threading.Event) -> None:
-    """Stream every record of ``paths`` into ``out`` as (path, item, duplicate errors, first row)."""
-    from faultiso.records import DuplicateChecker, Record, iter_records
-
-    checker = DuplicateChecker()
-    try:
-        for path in paths:
-            for item in iter_records(path, **read_options):
-                if stop.is_set():
-                    return
-                if isinstance(item, Record):
-                    dups = checker.add(item)
-                    try:
-                        first_row = int(item._frame["row"].iloc[0])
-                    except Exception:  # noqa: BLE001 - the row is a convenience
-                        first_row = None
-                    out.put((path, item, dups, first_row))
-                else:
-                    out.put((path, item, [], item.row))
-        out.put(_END)
-    except BaseException as exc:  # noqa: BLE001 - handed to the audit, which exits 70
-        out.put(_ReaderFailure(exc))
-
-
-# ----------------------------------------------------------------------------------------
 # Progress on stderr
 # ----------------------------------------------------------------------------------------
 
@@ -403,86 +370,120 @@ def run_audit(inputs, out_dir, options: AuditOptions | None = None, **kwargs) ->
 
     from faultiso.errors import RecordWarning
     from faultiso.fleet.engines import make_engine
+    from faultiso.fleet.scan import FileEnd, Head, ScanSpec
+    from faultiso.records import DuplicateChecker
 
-    engine = make_engine(opts.engine, profile, workers=workers, scheduler=opts.scheduler, timeout_s=opts.timeout_s)
+    spec = ScanSpec(read_options=opts.read_options(), config_hash=cfg, skip_keys=frozenset(done_before))
+    engine = make_engine(opts.engine, profile, spec, workers=workers, scheduler=opts.scheduler,
+                         timeout_s=opts.timeout_s)
     entries: list[Entry] = []
     first_by_key: dict[str, int] = {}
+    checker = DuplicateChecker()
     names: dict = {"parameters": set(), "groups": set(), "units": {}, "tolerances": {}}
     counts = {"diagnosed": 0, "resumed": 0}
+    heads: dict[tuple, Head] = {}  # read, not yet admitted (an earlier file is still being read)
+    file_items: dict[int, int] = {}  # file_index -> number of items, once the file is read
+    early: dict[tuple, tuple] = {}  # outcomes of records not yet admitted
+    pending: dict[tuple, Entry] = {}  # admitted, waiting for their diagnosis
+    written: set[str] = set()  # diagnosis files written by this run
+
+    def note(entry: Entry, brief: tuple) -> None:
+        verdict, params, groups = brief
+        entry.verdict = verdict
+        names["parameters"].update(params)
+        names["groups"].update(groups)
+        for n, (unit, tol) in params.items():
+            names["units"].setdefault(n, unit)
+            names["tolerances"].setdefault(n, tol)
+
+    def settle(entry: Entry, result: tuple) -> None:
+        kind, brief, code, message = result
+        if kind == "ok":
+            note(entry, brief)
+            entry.state = "done"
+            counts["diagnosed"] += 1
+        else:
+            entry.state = "failed"
+            entry.meta["error_code"] = code
+            entry.meta["error"] = message
+            entry.meta["failure"] = kind
+
+    def on_outcome(o) -> None:
+        tid = o.task_id
+        entry = pending.get(tid)
+        head = heads.get(tid)
+        if entry is None and head is None:
+            return  # a copy of an earlier record, or one already done: its result is not needed
+        brief = None
+        if o.kind == "ok":
+            key = entry.key if entry is not None else head.info["key"]
+            # Written as soon as it arrives, whoever computed it: a record key fixes the text.
+            if key not in written and key not in done_before:
+                store.write_diagnosis(key, o.json_text)
+                written.add(key)
+            brief = _brief(o.json_text)
+        result = (o.kind, brief, o.code, o.message)
+        if entry is not None:
+            del pending[tid]
+            settle(entry, result)
+        else:
+            early[tid] = result
+
+    n_files = len(paths)
+    at = [0, 0]  # the next item to admit: (file_index, item_index)
+
+    def admit_in_order() -> None:
+        while at[0] < n_files:
+            tid = (at[0], at[1])
+            head = heads.pop(tid, None)
+            if head is None:
+                if file_items.get(at[0]) == at[1]:
+                    at[0], at[1] = at[0] + 1, 0
+                    continue
+                return
+            at[1] += 1
+            entry = _admit(head, paths[head.file_index], cfg, entries, first_by_key, done_before, checker)
+            wanted = entry is not None and entry.state == "pending"
+            if head.info["kind"] == "record":
+                engine.decide(tid, wanted)
+            result = early.pop(tid, None)
+            if entry is None or not wanted:
+                if entry is not None and entry.state == "done":
+                    counts["resumed"] += 1
+                    note(entry, _brief(store.read_diagnosis_text(entry.key)))
+                continue
+            if result is not None:
+                settle(entry, result)
+            else:
+                pending[tid] = entry
+
     t_diag0 = None
-
-    def note_diagnosis(entry: Entry, text: str) -> None:
-        d = json.loads(text)
-        entry.verdict = d["verdict"]
-        names["parameters"].update(d["parameters"])
-        names["groups"].update(g["name"] for g in d["groups"])
-        for n, p in d["parameters"].items():
-            names["units"].setdefault(n, p["unit"])
-            names["tolerances"].setdefault(n, p["tolerance"])
-
-    q: queue.Queue = queue.Queue(maxsize=4 * workers + 4)
-    stop = threading.Event()
     with warnings.catch_warnings():
-        # Reader warnings stay with their record (Record.warnings, the 'warnings' column).
+        # Reader warnings stay with their record (the 'warnings' column).
         warnings.simplefilter("ignore", RecordWarning)
-        reader = threading.Thread(target=_reader, args=(paths, opts.read_options(), q, stop), daemon=True,
-                                  name="faultiso-audit-reader")
-        started_engine = False
         try:
-            reader.start()
-            reader_done = False
+            engine.start(paths)
+            t_diag0 = time.monotonic()
             with _Progress(opts.progress) as progress:
-                while not (reader_done and engine.in_flight() == 0):
-                    while not reader_done and engine.free_slots() > 0:
-                        try:
-                            item = q.get(block=engine.in_flight() == 0, timeout=None)
-                        except queue.Empty:
-                            break
-                        if item is _END:
-                            reader_done = True
-                            break
-                        if isinstance(item, _ReaderFailure):
-                            raise item.exc
-                        entry = _admit(item, cfg, entries, first_by_key, done_before)
-                        if entry is None:
-                            continue
-                        if entry.state == "done":
-                            counts["resumed"] += 1
-                            note_diagnosis(entry, store.read_diagnosis_text(entry.key))
-                        elif entry.state == "pending":
-                            if not started_engine:  # lazily: a resume with nothing left starts no worker
-                                engine.start()
-                                started_engine = True
-                            if t_diag0 is None:
-                                t_diag0 = time.monotonic()
-                            engine.submit(entry.seq, item[1])
-                    if engine.in_flight():
-                        for o in engine.poll(0.02 if not reader_done else 1.0):
-                            entry = entries[o.task_id]
-                            if o.kind == "ok":
-                                store.write_diagnosis(entry.key, o.json_text)
-                                note_diagnosis(entry, o.json_text)
-                                entry.state = "done"
-                                counts["diagnosed"] += 1
-                            else:
-                                entry.state = "failed"
-                                entry.meta["error_code"] = o.code
-                                entry.meta["error"] = o.message
-                                entry.meta["failure"] = o.kind
-                        rate = None
-                        if t_diag0 is not None and counts["diagnosed"]:
-                            rate = counts["diagnosed"] / max(time.monotonic() - t_diag0, 1e-9)
-                        finished = len(entries) - engine.in_flight()
-                        progress.update(finished, len(entries) if reader_done else None, rate)
+                last_update = 0.0
+                while at[0] < n_files or pending:
+                    for ev in engine.poll(0.5):
+                        if isinstance(ev, Head):
+                            heads[ev.task_id] = ev
+                        elif isinstance(ev, FileEnd):
+                            file_items[ev.file_index] = ev.items
+                        else:
+                            on_outcome(ev)
+                    admit_in_order()
+                    now = time.monotonic()
+                    if now - last_update > 0.1:
+                        last_update = now
+                        rate = counts["diagnosed"] / max(now - t_diag0, 1e-9) if counts["diagnosed"] else None
+                        progress.update(len(entries) - len(pending), len(entries) if at[0] >= n_files else None,
+                                        rate)
                 progress.update(len(entries), len(entries), None)
         finally:
-            stop.set()
-            with contextlib.suppress(Exception):
-                while True:
-                    q.get_nowait()
-            if started_engine:
-                engine.close()
-        reader.join(5)
+            engine.close()
     diag_elapsed = (time.monotonic() - t_diag0) if t_diag0 is not None else 0.0
 
     # ---------------------------------------------------------------- final outputs
@@ -541,18 +542,31 @@ def run_audit(inputs, out_dir, options: AuditOptions | None = None, **kwargs) ->
                        flagged=flagged)
 
 
-def _admit(item, cfg: str, entries: list, first_by_key: dict, done_before: set) -> Entry | None:
-    """Register one item from the reader; returns its Entry (state pending, done, failed or copy)."""
-    from faultiso.records import Record
+def _brief(json_text: str) -> tuple:
+    """What the audit keeps of a diagnosis: verdict, {parameter: (unit, tolerance)}, group names."""
+    d = json.loads(json_text)
+    params = {n: (p["unit"], p["tolerance"]) for n, p in d["parameters"].items()}
+    return d["verdict"], params, [g["name"] for g in d["groups"]]
 
-    path, obj, dups, first_row = item
+
+def _admit(head, path: str, cfg: str, entries: list, first_by_key: dict, done_before: set,
+           checker) -> Entry | None:
+    """Register one item, in input order; returns its Entry (state pending, done, failed or copy).
+
+    ``checker`` (a DuplicateChecker) sees every valid record in input order, so the
+    first occurrence of a record stands and later ones are reported as its duplicates.
+    """
+    from faultiso.fleet.scan import digest
+
+    info = head.info
     seq = len(entries)
-    if isinstance(obj, Record):
-        key = record_key(obj.sha256, cfg)
-        meta = {"record_key": key, "content_sha256": obj.sha256, "config_hash": cfg, "unit_id": obj.unit_id,
-                "serial": obj.serial, "test_date": obj.test_date, "system": obj.system, "source_file": path,
-                "source_row": first_row,
-                "warnings": ",".join(sorted({getattr(w, "code", "warning") for w in obj.warnings}))}
+    if info["kind"] == "record":
+        key = info["key"]
+        dups = checker.add(digest(info))
+        meta = {"record_key": key, "content_sha256": info["sha256"], "config_hash": cfg,
+                "unit_id": info["unit_id"], "serial": info["serial"], "test_date": info["test_date"],
+                "system": info["system"], "source_file": path, "source_row": info["first_row"],
+                "warnings": info["warnings"]}
         dup_list = [{"code": e.code, "message": e.message} for e in dups]
         if key in first_by_key:
             first = entries[first_by_key[key]]
@@ -567,16 +581,16 @@ def _admit(item, cfg: str, entries: list, first_by_key: dict, done_before: set) 
         first_by_key[key] = seq
         entries.append(entry)
         return entry
-    err = obj
-    src = err.file or path
-    key = invalid_key(src, err.row, err.code, err.message, cfg)
+    src = info["file"] or path
+    code, message = info["code"], info["message"]
+    key = invalid_key(src, info["row"], code, message, cfg)
     meta = {"record_key": key, "content_sha256": None, "config_hash": cfg, "unit_id": None, "serial": None,
-            "test_date": None, "system": None, "source_file": src, "source_row": err.row,
-            "error_code": err.code, "error": err.message, "failure": "invalid",
-            "duplicate": err.code if err.code.startswith("duplicate") else ""}
+            "test_date": None, "system": None, "source_file": src, "source_row": info["row"],
+            "error_code": code, "error": message, "failure": "invalid",
+            "duplicate": code if code.startswith("duplicate") else ""}
     if key in first_by_key:
         return None
-    dup_list = [{"code": err.code, "message": err.message}] if err.code.startswith("duplicate") else []
+    dup_list = [{"code": code, "message": message}] if code.startswith("duplicate") else []
     entry = Entry(seq, key, "failed", meta, verdict="INVALID", duplicates=dup_list)
     first_by_key[key] = seq
     entries.append(entry)

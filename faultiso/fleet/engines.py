@@ -1,21 +1,36 @@
-"""Where an audit's diagnoses run: in-process, on a local process pool, or on Dask.
+"""Where an audit's records are read and diagnosed: in-process, on a local process pool, or on Dask.
 
-Every engine takes validated :class:`~faultiso.records.Record` objects one at a
-time (:meth:`submit`) and hands back :class:`Outcome` objects (:meth:`poll`), in
-whatever order they finish; the audit puts them back in input order.  A record's
-diagnosis is the same whichever engine computed it: each worker loads the profile
-once into a :class:`~faultiso.verdict.diagnosis.Diagnoser`, runs BLAS on one
-thread, and returns the ``faultiso.diagnosis/1`` JSON text.
+Every engine is given the audit's input files (:meth:`start`) and hands back, from
+:meth:`poll`, a stream of events: a :class:`~faultiso.fleet.scan.Head` for each item
+of a file (in file order), a :class:`~faultiso.fleet.scan.FileEnd` when a file is
+done, and an :class:`Outcome` for each record diagnosed, in whatever order they
+finish; the audit admits the heads in input order.  The audit tells an engine
+whether it wants a record diagnosed (:meth:`decide`: no for a copy of a record seen
+before); the local workers decide alone, from the keys already diagnosed, and may
+diagnose a copy the audit then ignores.  A record's diagnosis is the same whichever
+engine computed it: each worker loads the profile once into a
+:class:`~faultiso.verdict.diagnosis.Diagnoser`, runs BLAS on one thread, and returns
+the ``faultiso.diagnosis/1`` JSON text.
+
+Where the reading happens.  **local**: in the workers.  The audit process hands each
+worker a whole file; the worker reads it (:func:`faultiso.fleet.scan.scan_file`),
+and for each record sends its Head, diagnoses it and sends the Outcome, one record
+at a time, so the audit process costs well under a millisecond per record and the
+work scales with the workers.  **serial** and **dask**: in the audit process (a Dask
+worker may not see the audit's files), records travelling to Dask as pickles.
 
 Faults stay with their record:
 
 - an invalid record (a :class:`~faultiso.errors.RecordError` raised by the
   diagnosis) or an unexpected exception becomes that record's outcome;
-- **local** engine: each worker process holds one record at a time, so when a
-  worker dies (``os._exit``, a segfault, the OOM killer) the parent knows which
-  record it held; that record is ``worker_crashed`` and a new worker replaces the
-  dead one.  A record that runs past ``timeout_s`` has its worker killed
-  (SIGKILL) and is ``timeout``;
+- **local** engine: the Head a worker sends before diagnosing tells the parent which
+  record it holds, so when a worker dies (``os._exit``, a segfault, the OOM killer)
+  that record is ``worker_crashed``, a new worker replaces the dead one, and the file
+  is read again from the next record on.  A record that runs past ``timeout_s`` has
+  its worker killed (SIGKILL) and is ``timeout``, and the file goes on likewise.  A
+  worker that dies (or goes silent for ``timeout_s``) while *reading* gets one more
+  try at that point of the file; a second failure there ends the file with one
+  ``worker_crashed`` error item in place of its unread rest;
 - **dask** engine: a dead worker makes the scheduler mark its task
   ``KilledWorker``.  The audit resubmits such a record once (it may only have been
   queued on the worker that died); a second ``KilledWorker`` makes it
@@ -37,6 +52,8 @@ import time
 import traceback
 from collections import deque
 from dataclasses import dataclass
+
+from faultiso.fleet.scan import FileEnd
 
 #: Threads of the numerical libraries in worker processes: a diagnosis is many small
 #: dense operations, for which extra BLAS threads cost more than they give
@@ -67,7 +84,7 @@ class Outcome:
 
     Attributes
     ----------
-    task_id : int — the audit's sequence number of the record
+    task_id : tuple — ``(file_index, item_index)`` of the record (as in its Head)
     kind : str — "ok", "invalid" (RecordError), "error" (unexpected exception),
         "crashed" (the worker died) or "timeout"
     json_text : str or None — the diagnosis (kind "ok")
@@ -76,7 +93,7 @@ class Outcome:
     message : str or None — the reason, for errors.csv
     """
 
-    task_id: int
+    task_id: tuple
     kind: str
     json_text: str | None = None
     code: str | None = None
@@ -88,34 +105,6 @@ class RecordTimeout(BaseException):
 
     A BaseException, so that no ``except Exception`` in the diagnosis swallows it.
     """
-
-
-# ----------------------------------------------------------------------------------------
-# Shipping the profile to workers
-# ----------------------------------------------------------------------------------------
-
-class PortableProfile:
-    """A picklable stand-in for a Profile (whose read-only mappings do not pickle).
-
-    ``.load()`` rebuilds the same profile (same content, hence the same sha256)
-    in the worker; the rebuild is checked.
-    """
-
-    def __init__(self, profile):
-        d = profile.to_dict()
-        self.sha256 = d.pop("sha256")
-        self.fields = d
-
-    def load(self):
-        from faultiso.verdict.profiles import Profile
-
-        d = dict(self.fields)
-        d["channels"] = tuple(d["channels"])
-        profile = Profile(**d)
-        if profile.sha256 != self.sha256:
-            raise RuntimeError(f"profile {d['name']!r} did not survive the trip to a worker: sha256 "
-                               f"{profile.sha256} instead of {self.sha256}")
-        return profile
 
 
 # ----------------------------------------------------------------------------------------
@@ -218,71 +207,140 @@ def _timeout_message(timeout_s: float) -> str:
 # Serial: in this process
 # ----------------------------------------------------------------------------------------
 
+def _quiet_record_warnings() -> None:
+    """Reader warnings stay with their record (Head ``warnings``, the 'warnings' column)."""
+    import warnings
+
+    from faultiso.errors import RecordWarning
+
+    warnings.simplefilter("ignore", RecordWarning)
+
+
 class SerialEngine:
-    """Diagnoses in the calling process, one record at a time (the reference engine)."""
+    """Reads and diagnoses in the calling process, one record at a time (the reference engine).
+
+    Parameters
+    ----------
+    profile : Profile
+    spec : ScanSpec — reading options, configuration hash, keys already diagnosed
+    timeout_s : float or None — per-record time limit [s]
+    """
 
     name = "serial"
 
-    def __init__(self, profile, *, timeout_s: float | None = None):
+    def __init__(self, profile, spec, *, timeout_s: float | None = None):
         self.profile = profile
+        self.spec = spec
         self.timeout_s = timeout_s
-        self._queue: deque = deque()
+        self._items = None
+        self._held: dict = {}  # task_id -> Record, until decide()
+        self._todo: deque = deque()
         self._diagnoser = None
         self.workers = 1
 
     def __repr__(self) -> str:
         return f"<SerialEngine profile={self.profile.name}>"
 
-    def start(self) -> None:
+    def start(self, paths: list[str]) -> None:
         from faultiso.verdict.diagnosis import Diagnoser
 
         self._diagnoser = Diagnoser(self.profile)
+        self._items = _scan_all(paths, self.spec)
 
-    def free_slots(self) -> int:
-        return 0 if self._queue else 1
+    def decide(self, task_id: tuple, diagnose: bool) -> None:
+        record = self._held.pop(task_id, None)
+        if diagnose and record is not None:
+            self._todo.append((task_id, record))
 
-    def submit(self, task_id: int, record) -> None:
-        self._queue.append((task_id, record))
-
-    def in_flight(self) -> int:
-        return len(self._queue)
-
-    def poll(self, timeout: float) -> list[Outcome]:
-        if not self._queue:
+    def poll(self, timeout: float) -> list:
+        if self._todo:
+            task_id, record = self._todo.popleft()
+            kind, text, code, msg = diagnose_with_watchdog(self._diagnoser, record, self.timeout_s)
+            return [Outcome(task_id, kind, text, code, msg)]
+        if self._items is None:
             return []
-        task_id, record = self._queue.popleft()
-        kind, text, code, msg = diagnose_with_watchdog(self._diagnoser, record, self.timeout_s)
-        return [Outcome(task_id, kind, text, code, msg)]
+        item = next(self._items, None)
+        if item is None:
+            self._items = None
+            return []
+        if isinstance(item, FileEnd):
+            return [item]
+        head, record = item
+        if record is not None:
+            self._held[head.task_id] = record
+        return [head]
 
     def close(self) -> None:
-        self._queue.clear()
+        self._todo.clear()
+        self._held.clear()
+        self._items = None
+
+
+def _scan_all(paths: list[str], spec):
+    """Heads (with their Records) and FileEnds of every file, in input order."""
+    from faultiso.fleet.scan import FileEnd, scan_file
+
+    for f, path in enumerate(paths):
+        n = 0
+        for head, record in scan_file(path, f, spec):
+            n = head.item_index + 1
+            yield head, record
+        yield FileEnd(f, n)
 
 
 # ----------------------------------------------------------------------------------------
-# Local: a pool of worker processes, one record each at a time
+# Local: a pool of worker processes; each reads a file and diagnoses its records one by one
 # ----------------------------------------------------------------------------------------
 
 def _local_worker_main(conn) -> None:
-    """A local worker: single-threaded BLAS, one Diagnoser, records from ``conn`` until None/EOF."""
+    """A local worker: single-threaded BLAS, one Diagnoser, files from ``conn`` until None/EOF.
+
+    Messages to the parent, in this order for each file: ``("head", Head)`` for every
+    item, each record's followed (unless its key is in the skip set) by
+    ``("out", task_id, result)``; then ``("end", FileEnd)``.  An exception while
+    reading (a bug: invalid records are items) sends ``("fail", file_index, text)``.
+    """
     os.environ.update(SINGLE_THREAD_ENV)
     try:
-        portable = conn.recv()
+        profile, spec = conn.recv()
+        from faultiso.fleet.scan import FileEnd, scan_file
         from faultiso.verdict.diagnosis import Diagnoser
 
-        diagnoser = Diagnoser(portable.load())
+        _quiet_record_warnings()
+        diagnoser = Diagnoser(profile)
         conn.send(("ready", os.getpid()))
         while True:
             msg = conn.recv()
             if msg is None:
                 break
-            task_id, record = msg
-            conn.send((task_id, diagnose_one(diagnoser, record)))
+            file_index, path, start = msg
+            n = start
+            try:
+                for head, record in scan_file(path, file_index, spec, start):
+                    conn.send(("head", head))
+                    n = head.item_index + 1
+                    if record is not None and head.info["key"] not in spec.skip_keys:
+                        conn.send(("out", head.task_id, diagnose_one(diagnoser, record)))
+            except Exception as exc:  # noqa: BLE001 - the audit stops with an internal error
+                conn.send(("fail", file_index, "".join(traceback.format_exception(exc)).strip()))
+                continue
+            conn.send(("end", FileEnd(file_index, n)))
     except (EOFError, BrokenPipeError, ConnectionResetError, KeyboardInterrupt):
         pass  # the audit went away (killed or interrupted): nothing left to do
 
 
+@dataclass
+class _FileTask:
+    """A file (from item ``start`` on) waiting for a worker; ``read_failures`` at ``start``."""
+
+    file_index: int
+    path: str
+    start: int = 0
+    read_failures: int = 0
+
+
 class _Worker:
-    def __init__(self, ctx, profile):
+    def __init__(self, ctx, profile, spec):
         parent, child = ctx.Pipe(duplex=True)
         # Environment for the child's interpreter start-up (before numpy loads its BLAS).
         saved = {k: os.environ.get(k) for k in SINGLE_THREAD_ENV}
@@ -299,9 +357,12 @@ class _Worker:
                     os.environ[k] = v
         child.close()
         self.conn = parent
-        self.conn.send(PortableProfile(profile))
+        self.conn.send((profile, spec))
         self.ready = False
-        self.task: tuple | None = None  # (task_id, started monotonic)
+        self.task: _FileTask | None = None  # the file it reads
+        self.next_item = 0  # the item of that file it describes next
+        self.current: tuple | None = None  # (item_index, started monotonic) of the record it diagnoses
+        self.last_msg = time.monotonic()
 
     def kill(self) -> None:
         with contextlib.suppress(Exception):
@@ -312,73 +373,107 @@ class _Worker:
 
 
 class LocalEngine:
-    """A pool of ``workers`` processes (spawned), each diagnosing one record at a time.
+    """A pool of ``workers`` processes (spawned), each reading one file at a time.
 
     Parameters
     ----------
     profile : Profile
+    spec : ScanSpec — reading options, configuration hash, keys already diagnosed
     workers : int — processes
-    timeout_s : float or None — per-record time limit [s]
+    timeout_s : float or None — per-record time limit [s]; a worker that reads for
+        this long without describing an item is also stopped
     """
 
     name = "local"
 
-    def __init__(self, profile, *, workers: int, timeout_s: float | None = None):
+    def __init__(self, profile, spec, *, workers: int, timeout_s: float | None = None):
         import multiprocessing
 
         self.profile = profile
+        self.spec = spec
         self.workers = int(workers)
         self.timeout_s = timeout_s
-        # spawn: the audit process runs a reader thread, and fork() with threads is unsafe.
+        # spawn: the audit process may run threads (progress bar), and fork() with threads is unsafe.
         self._ctx = multiprocessing.get_context("spawn")
         self._pool: list[_Worker] = []
-        self._pending: deque = deque()  # submitted, waiting for a ready worker
+        self._queue: deque = deque()  # _FileTask waiting for a worker
         self.restarts = 0
 
     def __repr__(self) -> str:
         return f"<LocalEngine workers={self.workers} profile={self.profile.name}>"
 
-    def start(self) -> None:
-        self._pool = [_Worker(self._ctx, self.profile) for _ in range(self.workers)]
+    def start(self, paths: list[str]) -> None:
+        self._queue.extend(_FileTask(f, p) for f, p in enumerate(paths))
+        # no more workers than files: each reads whole files
+        self._pool = [_Worker(self._ctx, self.profile, self.spec) for _ in range(min(self.workers, len(paths)))]
 
-    def in_flight(self) -> int:
-        return len(self._pending) + sum(w.task is not None for w in self._pool)
-
-    def free_slots(self) -> int:
-        # one queued record per worker keeps every worker busy while the parent reads
-        return max(0, 2 * self.workers - self.in_flight())
-
-    def submit(self, task_id: int, record) -> None:
-        self._pending.append((task_id, record))
-        self._dispatch()
+    def decide(self, task_id: tuple, diagnose: bool) -> None:
+        """Nothing to do: a worker diagnoses every record whose key is not in the skip set."""
 
     def _dispatch(self) -> None:
         for w in self._pool:
-            if not self._pending:
+            if not self._queue:
                 return
             if w.ready and w.task is None:
-                task_id, record = self._pending.popleft()
+                task = self._queue.popleft()
                 try:
-                    w.conn.send((task_id, record))
+                    w.conn.send((task.file_index, task.path, task.start))
                 except (BrokenPipeError, OSError):
-                    self._pending.appendleft((task_id, record))
+                    self._queue.appendleft(task)
                     continue  # its death is noticed by poll()
-                w.task = (task_id, time.monotonic())
+                w.task, w.next_item, w.current, w.last_msg = task, task.start, None, time.monotonic()
 
     def _replace(self, w: _Worker) -> None:
         w.kill()
-        self._pool[self._pool.index(w)] = _Worker(self._ctx, self.profile)
+        self._pool[self._pool.index(w)] = _Worker(self._ctx, self.profile, self.spec)
         self.restarts += 1
 
-    def poll(self, timeout: float) -> list[Outcome]:
+    def _lost(self, w: _Worker, out: list, kind: str, why: str) -> None:
+        """``w`` died or was stopped: fail the record it held, and give the rest of its file to another."""
+        task = w.task
+        w.task = None
+        if task is None:
+            return
+        if w.current is not None:
+            item = w.current[0]
+            w.current = None
+            if kind == "timeout":
+                out.append(Outcome((task.file_index, item), "timeout", code="timeout",
+                                   message=_timeout_message(self.timeout_s)))
+            else:
+                out.append(Outcome((task.file_index, item), "crashed", code="worker_crashed", message=(
+                    f"the worker process diagnosing this record died ({why}); the other records were not "
+                    "affected. Rerun with --resume to retry it; if it dies again, report the record")))
+            self._queue.appendleft(_FileTask(task.file_index, task.path, item + 1))
+            return
+        # lost while reading: once more from the same item, then give up on the rest of the file
+        at = w.next_item
+        failures = task.read_failures + 1 if at == task.start else 1
+        if failures < 2:
+            self._queue.appendleft(_FileTask(task.file_index, task.path, at, failures))
+            return
+        from faultiso.fleet.scan import FileEnd, Head
+
+        what = "died" if kind == "crashed" else f"read for {self.timeout_s:g} s without finding a record"
+        out.append(Head(task.file_index, at, {
+            "kind": "error", "code": "worker_crashed", "file": task.path, "row": None,
+            "message": (f"{task.path}: the worker reading this file {what} ({why}) twice at the same place, "
+                        f"after its first {at} record(s); the rest of the file was not read. Check the file "
+                        "there (split it to find the record), and report it if it is readable otherwise")}))
+        out.append(FileEnd(task.file_index, at + 1))
+
+    def poll(self, timeout: float) -> list:
         from multiprocessing.connection import wait
 
-        out: list[Outcome] = []
+        from faultiso.fleet.scan import Head
+
+        out: list = []
         now = time.monotonic()
         if self.timeout_s:
-            busy = [w.task[1] + self.timeout_s - now for w in self._pool if w.task is not None]
-            if busy:
-                timeout = max(0.0, min(timeout, min(busy)))
+            due = [(w.current[1] if w.current else w.last_msg) + self.timeout_s - now
+                   for w in self._pool if w.task is not None]
+            if due:
+                timeout = max(0.0, min(timeout, min(due)))
         handles = {}
         for w in self._pool:
             handles[w.conn] = w
@@ -394,47 +489,57 @@ class LocalEngine:
             try:
                 while w.conn.poll():
                     msg = w.conn.recv()
-                    if msg[0] == "ready":
+                    w.last_msg = time.monotonic()
+                    tag = msg[0]
+                    if tag == "head":
+                        head: Head = msg[1]
+                        w.next_item = head.item_index + 1
+                        if head.info["kind"] == "record" and head.info["key"] not in self.spec.skip_keys:
+                            w.current = (head.item_index, w.last_msg)
+                        out.append(head)
+                    elif tag == "out":
+                        _, task_id, (kind, text, code, message) = msg
+                        w.current = None
+                        out.append(Outcome(task_id, kind, text, code, message))
+                    elif tag == "end":
+                        w.task = None
+                        out.append(msg[1])
+                    elif tag == "fail":
+                        raise RuntimeError(f"reading {w.task.path if w.task else 'an input file'} failed in an "
+                                           f"audit worker:\n{msg[2]}")
+                    elif tag == "ready":
                         w.ready = True
-                        continue
-                    task_id, (kind, text, code, message) = msg
-                    w.task = None
-                    out.append(Outcome(task_id, kind, text, code, message))
             except (EOFError, OSError):
                 dead = True
             if dead or not w.process.is_alive():
                 w.process.join(1)
                 if w.task is not None:
-                    task_id = w.task[0]
-                    w.task = None
-                    out.append(Outcome(task_id, "crashed", code="worker_crashed", message=(
-                        f"the worker process diagnosing this record died (exit code {w.process.exitcode}); "
-                        "the other records were not affected. Rerun with --resume to retry it; if it dies "
-                        "again, report the record")))
+                    self._lost(w, out, "crashed", f"exit code {w.process.exitcode}")
                 elif not w.ready:
                     raise RuntimeError(f"an audit worker failed to start (exit code {w.process.exitcode})")
                 self._replace(w)
         if self.timeout_s:
             now = time.monotonic()
             for w in list(self._pool):
-                if w.task is not None and now - w.task[1] > self.timeout_s:
-                    task_id = w.task[0]
-                    w.task = None
-                    out.append(Outcome(task_id, "timeout", code="timeout", message=_timeout_message(self.timeout_s)))
+                if w.task is None:
+                    continue
+                since = w.current[1] if w.current else w.last_msg
+                if now - since > self.timeout_s:
+                    self._lost(w, out, "timeout", "stopped after the time limit")
                     self._replace(w)
         self._dispatch()
         return out
 
     def close(self) -> None:
         for w in self._pool:
-            if not w.ready:  # still importing: it holds nothing
+            if not w.ready or w.task is not None:  # still importing, or busy with a file: stop it
                 w.kill()
                 continue
             with contextlib.suppress(Exception):
                 w.conn.send(None)
         deadline = time.monotonic() + 5
         for w in self._pool:
-            if not w.ready:
+            if not w.ready or not w.process.is_alive():
                 continue
             w.process.join(max(0.0, deadline - time.monotonic()))
             if w.process.is_alive():
@@ -455,9 +560,9 @@ _DASK_LOCK = threading.Lock()
 def _dask_task(profile, record_pickle: bytes, timeout_s):
     """Runs on a Dask worker: one Diagnoser per worker process and profile, then one record.
 
-    The record travels as protocol-4 pickle bytes, exactly as it travels to a local
-    worker, so that every engine's workers rebuild it the same way (fresh arrays rather
-    than views of received buffers) and diagnose identical inputs.
+    The record travels as protocol-4 pickle bytes, so that the worker rebuilds it as
+    fresh arrays (rather than views of received buffers) and diagnoses the same input,
+    bit for bit, as a local worker that read it from its file.
     """
     import pickle
 
@@ -470,7 +575,7 @@ def _dask_task(profile, record_pickle: bytes, timeout_s):
         if diagnoser is None:
             from faultiso.verdict.diagnosis import Diagnoser
 
-            diagnoser = Diagnoser(profile.load())
+            diagnoser = Diagnoser(profile)
             _DASK_DIAGNOSERS[profile.sha256] = diagnoser
     return (__version__, *diagnose_with_watchdog(diagnoser, record, timeout_s))
 
@@ -530,9 +635,9 @@ class DaskEngine:
         threads = sum(self.client.nthreads().values()) or self.workers
         self.workers = threads
         self._slots = 2 * threads
-        # Not scattered: a scattered value lives only on workers, and a record that kills
-        # every worker that holds it would take it down with them.  It is small (2 kB).
-        self._portable = PortableProfile(self.profile)
+        # The profile is not scattered: a scattered value lives only on workers, and a record
+        # that kills every worker that holds it would take it down with them.  It is small
+        # (1 kB pickled).
 
     def in_flight(self) -> int:
         return len(self._futures)
@@ -544,8 +649,9 @@ class DaskEngine:
         import pickle
 
         payload = record if isinstance(record, bytes) else pickle.dumps(record, protocol=4)
-        fut = self.client.submit(_dask_task, self._portable, payload, self.timeout_s,
-                                 key=f"faultiso-audit-{os.getpid()}-{task_id}-{attempt}", pure=False, retries=0)
+        tid = "-".join(str(t) for t in task_id) if isinstance(task_id, tuple) else task_id
+        fut = self.client.submit(_dask_task, self.profile, payload, self.timeout_s,
+                                 key=f"faultiso-audit-{os.getpid()}-{tid}-{attempt}", pure=False, retries=0)
         self._futures[fut] = (task_id, payload, attempt)
 
     def poll(self, timeout: float) -> list[Outcome]:
@@ -608,16 +714,135 @@ class DaskEngine:
         self.client = self.cluster = None
 
 
-def make_engine(name: str, profile, *, workers: int, scheduler: str | None = None, timeout_s: float | None = None):
-    """The engine called ``name`` ("local", "dask" or "serial")."""
+# ----------------------------------------------------------------------------------------
+# Reading in this process, diagnosing elsewhere (Dask)
+# ----------------------------------------------------------------------------------------
+
+_END = object()
+
+
+class _ReaderFailure:
+    def __init__(self, exc: BaseException):
+        self.exc = exc
+
+
+class ReaderThreadEngine:
+    """Reads the audit's files in a thread of this process; diagnoses on a record engine (Dask).
+
+    The reader stays at most a small queue ahead of the engine, so this process holds
+    at most about ``2 × workers`` records plus the queue.
+
+    Parameters
+    ----------
+    inner : DaskEngine — takes one Record at a time (``submit``) and returns Outcomes
+    spec : ScanSpec — reading options and configuration hash
+    """
+
+    def __init__(self, inner, spec):
+        import queue
+
+        self.inner = inner
+        self.spec = spec
+        self.name = inner.name
+        self._q: queue.Queue = queue.Queue(maxsize=4)
+        self._held: dict = {}  # task_id -> Record, until decide()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._reader_done = False
+
+    def __repr__(self) -> str:
+        return f"<ReaderThreadEngine {self.inner!r}>"
+
+    @property
+    def workers(self) -> int:
+        return self.inner.workers
+
+    def start(self, paths: list[str]) -> None:
+        import queue
+
+        self.inner.start()
+        self._q = queue.Queue(maxsize=4 * self.inner.workers + 4)
+        self._thread = threading.Thread(target=self._read, args=(paths,), daemon=True,
+                                        name="faultiso-audit-reader")
+        self._thread.start()
+
+    def _put(self, item) -> bool:
+        import queue
+
+        while not self._stop.is_set():
+            try:
+                self._q.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _read(self, paths: list[str]) -> None:
+        try:
+            for item in _scan_all(paths, self.spec):
+                if not self._put(item):
+                    return
+            self._put(_END)
+        except BaseException as exc:  # noqa: BLE001 - handed to the audit, which exits 70
+            self._put(_ReaderFailure(exc))
+
+    def decide(self, task_id: tuple, diagnose: bool) -> None:
+        record = self._held.pop(task_id, None)
+        if diagnose and record is not None:
+            self.inner.submit(task_id, record)
+
+    def poll(self, timeout: float) -> list:
+        import queue
+
+        events: list = []
+        while not self._reader_done and self.inner.free_slots() - len(self._held) > 0:
+            idle = not events and not self._held and self.inner.in_flight() == 0
+            try:
+                item = self._q.get(timeout=timeout) if idle else self._q.get_nowait()
+            except queue.Empty:
+                break
+            if item is _END:
+                self._reader_done = True
+                break
+            if isinstance(item, _ReaderFailure):
+                raise item.exc
+            if isinstance(item, FileEnd):
+                events.append(item)
+                continue
+            head, record = item
+            events.append(head)
+            if record is not None:
+                self._held[head.task_id] = record
+        if self.inner.in_flight():
+            events.extend(self.inner.poll(0.0 if events else timeout))
+        return events
+
+    def close(self) -> None:
+        import queue
+
+        self._stop.set()
+        with contextlib.suppress(queue.Empty):
+            while True:
+                self._q.get_nowait()
+        self._held.clear()
+        self.inner.close()
+        if self._thread is not None:
+            self._thread.join(5)
+
+
+def make_engine(name: str, profile, spec, *, workers: int, scheduler: str | None = None,
+                timeout_s: float | None = None):
+    """The engine called ``name`` ("local", "dask" or "serial") for files read with ``spec`` (a ScanSpec)."""
     if name == "local":
-        return LocalEngine(profile, workers=workers, timeout_s=timeout_s)
+        return LocalEngine(profile, spec, workers=workers, timeout_s=timeout_s)
     if name == "dask":
-        return DaskEngine(profile, workers=workers, scheduler=scheduler, timeout_s=timeout_s)
+        return ReaderThreadEngine(DaskEngine(profile, workers=workers, scheduler=scheduler, timeout_s=timeout_s),
+                                  spec)
     if name == "serial":
-        return SerialEngine(profile, timeout_s=timeout_s)
+        return SerialEngine(profile, spec, timeout_s=timeout_s)
     raise ValueError(f"The 'engine' parameter of make_engine must be one of {ENGINES}. Got {name!r} instead.")
 
 
-__all__ = ["Outcome", "RecordTimeout", "SerialEngine", "LocalEngine", "DaskEngine", "make_engine", "ENGINES",
-           "diagnose_one", "diagnose_with_watchdog", "FAULT_HOOK_ENV", "SINGLE_THREAD_ENV"]
+__all__ = ["Outcome", "RecordTimeout", "SerialEngine", "LocalEngine", "DaskEngine", "ReaderThreadEngine",
+           "make_engine", "ENGINES", "diagnose_one", "diagnose_with_watchdog", "FAULT_HOOK_ENV",
+           "SINGLE_THREAD_ENV"]
