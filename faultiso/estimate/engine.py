@@ -20,6 +20,7 @@ The data's path (docs/method.md):
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,6 +40,7 @@ POSITION = ("north", "east")
 ATTITUDE = ("roll", "pitch", "heading")
 
 
+@functools.lru_cache(maxsize=64)
 def huber_correction(m: float) -> float:
     """c_M = E[min(r², M²)] / P(|r| ≤ M) for standard normal r: the factor by which a
     drop in Huber loss exceeds the χ² it would be under least squares (docs/method.md)."""
@@ -46,6 +48,13 @@ def huber_correction(m: float) -> float:
     e_in = p_in - 2.0 * m * stats.norm.pdf(m)          # ∫_{|r|≤M} r² φ(r) dr
     e = e_in + m * m * (1.0 - p_in)
     return float(e / p_in)
+
+
+@functools.lru_cache(maxsize=256)
+def chi2_quantile(confidence: float, dof: int) -> float:
+    """The χ² quantile χ²_k(confidence) (scipy.stats.chi2.ppf), cached: a diagnosis asks
+    for few distinct ones and scipy's distribution machinery costs ~0.1 ms a call."""
+    return float(stats.chi2.ppf(confidence, dof))
 
 
 @dataclass(frozen=True)
@@ -110,6 +119,21 @@ class EngineResult:
         return bool(self.solver_ok and self.f_tol is not None and self.f_tol - self.f_best > self.delta)
 
 
+def _group_rows(row_group: np.ndarray) -> list[np.ndarray]:
+    """The row indices of every run-channel group, in group order (rows are in time order)."""
+    order = np.argsort(row_group, kind="stable")
+    bounds = np.flatnonzero(np.diff(row_group[order])) + 1
+    return np.split(order, bounds)
+
+
+def running_median5(v: np.ndarray) -> np.ndarray:
+    """The 5-point running median of v, with edge padding (v itself if shorter than 5)."""
+    if v.size < 5:
+        return v
+    window = np.lib.stride_tricks.sliding_window_view(np.pad(v, 2, mode="edge"), 5)
+    return np.partition(window, 2, axis=1)[:, 2]
+
+
 def _noise(sens: Sensitivity, y: np.ndarray, floors: dict):
     noise = {}
     sig = np.empty(len(y))
@@ -125,27 +149,23 @@ def _noise(sens: Sensitivity, y: np.ndarray, floors: dict):
     return noise, sig
 
 
-def _with_fidelity(sig0: np.ndarray, y: np.ndarray, row_group: np.ndarray, fidelity: float) -> np.ndarray:
+def _with_fidelity(sig0: np.ndarray, y_smooth: list, groups: list, fidelity: float) -> np.ndarray:
     """σ with the model's relative error added: √(σ² + (ε · rms_signal)²) per run and channel.
 
-    The signal's RMS is taken from the data through a 5-point running median, so that
-    bus glitches do not inflate it (the linear model is only 0.1–0.5 % exact, seed digest).
+    The signal's RMS is taken from the data through a 5-point running median
+    (``y_smooth``, per group), so that bus glitches do not inflate it (the linear model
+    is only 0.1–0.5 % exact, seed digest).
     """
     if fidelity <= 0:
         return sig0
     sig = sig0.copy()
-    for g in np.unique(row_group):
-        mask = row_group == g
-        v = y[mask]
-        if v.size >= 5:
-            pad = np.pad(v, 2, mode="edge")
-            v = np.median(np.lib.stride_tricks.sliding_window_view(pad, 5), axis=1)
+    for idx, v in zip(groups, y_smooth, strict=True):
         rms = float(np.sqrt(np.mean(v**2))) if v.size else 0.0
-        sig[mask] = np.sqrt(sig0[mask] ** 2 + (fidelity * rms) ** 2)
+        sig[idx] = np.sqrt(sig0[idx] ** 2 + (fidelity * rms) ** 2)
     return sig
 
 
-def _robust_start(sysm: RobustSystem, y: np.ndarray, sig: np.ndarray, row_group: np.ndarray, lo, hi):
+def _robust_start(sysm: RobustSystem, y: np.ndarray, sig: np.ndarray, y_smooth: list, groups: list, lo, hi):
     """A starting point for the best fit that bus glitches have not dragged away.
 
     Samples more than 5 σ from their run-channel's 5-point running median are set aside,
@@ -154,17 +174,18 @@ def _robust_start(sysm: RobustSystem, y: np.ndarray, sig: np.ndarray, row_group:
     round or two instead of growing from a least-squares fit the glitches distorted.
     """
     keep = np.ones(len(y), dtype=bool)
-    for g in np.unique(row_group):
-        idx = np.nonzero(row_group == g)[0]
-        v = y[idx]
-        if v.size >= 5:
-            med = np.median(np.lib.stride_tricks.sliding_window_view(np.pad(v, 2, mode="edge"), 5), axis=1)
-            keep[idx] = np.abs(v - med) <= 5.0 * sig[idx]
+    for idx, med in zip(groups, y_smooth, strict=True):
+        if idx.size >= 5:
+            keep[idx] = np.abs(y[idx] - med) <= 5.0 * sig[idx]
     if keep.sum() < sysm.n:
         return None
+    a_k = sysm.a[keep]
     try:
-        z = np.linalg.lstsq(sysm.a[keep], sysm.y[keep], rcond=None)[0]
+        # Normal equations: n × n, well conditioned in these scaled units; lstsq if singular.
+        z = np.linalg.solve(a_k.T @ a_k, a_k.T @ sysm.y[keep])
     except np.linalg.LinAlgError:
+        z = np.linalg.lstsq(a_k, sysm.y[keep], rcond=None)[0]
+    if not np.all(np.isfinite(z)):
         return None
     return np.clip(z, lo, hi)
 
@@ -183,18 +204,21 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
     def system(sig):
         return RobustSystem(sens.matrix * (tol[None, :] / sig[:, None]), y / sig, settings.huber_m)
 
-    sig = _with_fidelity(sig0, y, row_group, settings.model_fidelity)
-    analysis = identifiability(sens, settings.tolerances, sig, fidelity_floor=settings.fidelity_floor)
+    groups = _group_rows(row_group)
+    y_smooth = [running_median5(y[idx]) for idx in groups]
+    sig = _with_fidelity(sig0, y_smooth, groups, settings.model_fidelity)
+    sysm = system(sig)          # the one pass over the data: Ã, ỹ and the Gram form ÃᵀÃ, Ãᵀỹ
+    analysis = identifiability(sens, settings.tolerances, sig, fidelity_floor=settings.fidelity_floor,
+                               gram=sysm.gram)
     k_dirs = n - len(analysis.unobservable) - sum(g.null_dimension for g in analysis.groups
                                                    if g.name.split("#")[0] == g.name or g.name.endswith("#1"))
     k_dirs = max(k_dirs, 1)
-    delta = huber_correction(settings.huber_m) * float(stats.chi2.ppf(settings.confidence, k_dirs))
+    delta = huber_correction(settings.huber_m) * chi2_quantile(settings.confidence, k_dirs)
     empty = dict(parameters=params, tolerances=tol, bounds=bnd, noise=noise, delta=delta, dof_test=k_dirs,
                  intervals={}, group_intervals={}, findings=(), l1_selected=(), quality=None,
                  outlier_rows=np.zeros(0, int))
     try:
-        sysm = system(sig)
-        best = fit(sysm, lo, hi, route=settings.route, start=_robust_start(sysm, y, sig, row_group, lo, hi))
+        best = fit(sysm, lo, hi, route=settings.route, start=_robust_start(sysm, y, sig, y_smooth, groups, lo, hi))
         trail += best.trail
         lo_t, hi_t = np.maximum(lo, -1.0), np.minimum(hi, 1.0)
         f_best = best.objective
@@ -231,7 +255,8 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
             observable = [i for i in range(n) if present[i]]
             groups_idx = [tuple(params.index(m) for m in g.members) for g in analysis.groups]
             found, selected, trails = isolate(sysm, lo, hi, f_best, delta, observable, groups_idx,
-                                              start=best.z, l1_weight=settings.l1_weight, route=settings.route)
+                                              start=best.z, base_start=test.z, l1_weight=settings.l1_weight,
+                                              route=settings.route)
             findings = tuple(found)
             for t in trails:
                 trail += t
@@ -247,11 +272,10 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
                          and noise[(k, ch)].quantum / np.sqrt(12.0) >= noise[(k, ch)].sigma_white)
                      or noise[(k, ch)].sigma_white < settings.noise_floors.get(ch, 0.0)]
         share = {}
-        for g in np.unique(row_group):
-            mask = row_group == g
-            s_eff = float(np.median(sig[mask]))
-            s_0 = float(np.median(sig0[mask]))
-            share[int(g)] = max(0.0, 1.0 - (s_0 / s_eff) ** 2) if s_eff > 0 else 0.0
+        for idx in groups:
+            # σ is one value per run-channel group.
+            s_eff, s_0 = float(sig[idx[0]]), float(sig0[idx[0]])
+            share[int(row_group[idx[0]])] = max(0.0, 1.0 - (s_0 / s_eff) ** 2) if s_eff > 0 else 0.0
         quality = fit_quality(r, settings.huber_m, row_group, n - len(analysis.unobservable), quantized, share)
         residual_si = y - sens.matrix @ (best.z * tol)
         return EngineResult(

@@ -25,6 +25,7 @@ import numpy as np
 
 from faultiso.estimate.newton import FrozenModel, newton_polish
 from faultiso.estimate.problem import Attempt, Comparison, compare_min, fit
+from faultiso.estimate.problem import step_forced as _step_forced
 from faultiso.estimate.system import RobustSystem
 
 
@@ -81,7 +82,9 @@ def l1_selection(sys: RobustSystem, lo, hi, weight: float, start=None, route="gr
 
 def exact_min(sys: RobustSystem, lo, hi, start, route: str = "gram") -> Comparison:
     """The exact minimum of the loss over a box, as a Comparison whose bounds coincide."""
-    z, res = newton_polish(sys, start, lo, hi, max_iter=300)
+    z = None
+    if route == "gram" and not _step_forced("newton"):
+        z, _ = newton_polish(sys, np.zeros(sys.n) if start is None else start, lo, hi, max_iter=300)
     if z is not None:
         f = sys.objective(z)
         return Comparison(True, f, f, z, True, (Attempt("newton", "gram", "kkt", True, "exact KKT point"),))
@@ -89,8 +92,28 @@ def exact_min(sys: RobustSystem, lo, hi, start, route: str = "gram") -> Comparis
     return Comparison(True, sol.objective, sol.objective, sol.z, True, sol.trail)
 
 
+def dual_bound(sys: RobustSystem, z: np.ndarray):
+    """The Lagrangian dual of min Σρ_M over a box, at the dual point that z gives.
+
+    Huber's loss is ρ_M(r) = max_{|u| ≤ M} (2ur − u²), so for any u with |uᵢ| ≤ M and
+    every z', Σρ_M(rᵢ(z')) ≥ 2uᵀỹ − uᵀu − 2(Ãᵀu)ᵀz' (weak duality), whose minimum over
+    a box is taken coordinate by coordinate.  With u = clip(r(z), −M, M) the bound is
+    tight at z for the box z is optimal in; for a box that only widens some bounds, the
+    bound drops only by what the widened coordinates' gradient can buy.  Returns a
+    function of (lo, hi) that gives the bound, O(n) per box.
+    """
+    u = np.clip(sys.residual(z), -sys.m, sys.m)
+    s0 = 2.0 * float(u @ sys.y) - float(u @ u)
+    g = 2.0 * (sys.a.T @ u)
+
+    def bound(lo, hi) -> float:
+        return s0 - float(np.maximum(g * lo, g * hi).sum())
+
+    return bound
+
+
 def isolate(sys: RobustSystem, lo, hi, f_best: float, delta: float, observable, groups,
-            start=None, l1_weight: float = 4.0, route: str = "gram", max_findings: int = 4):
+            start=None, base_start=None, l1_weight: float = 4.0, route: str = "gram", max_findings: int = 4):
     """Greedy isolation; returns (findings, l1_selected, trails).
 
     Parameters
@@ -101,6 +124,9 @@ def isolate(sys: RobustSystem, lo, hi, f_best: float, delta: float, observable, 
     delta : float — the FAIL-test threshold
     observable : sequence of int — parameters that may be released
     groups : list of tuple of int — ambiguity groups (indices)
+    start : ndarray — the best fit within bounds [tol units]
+    base_start : ndarray or None — a point near the best fit within tolerance (the FAIL
+        test's), where the exact solve of the first base problem starts
     """
     selected = l1_selection(sys, lo, hi, l1_weight, start=start, route=route)
     order = list(selected) + [j for j in observable if j not in selected]
@@ -112,15 +138,26 @@ def isolate(sys: RobustSystem, lo, hi, f_best: float, delta: float, observable, 
     threshold = f_best + delta
     model = FrozenModel(sys, start) if start is not None else None
     lo_t, hi_t = release_bounds(lo, hi, released)
-    base = compare_min(sys, lo_t, hi_t, threshold, start=start, route=route, model=model)
+    base = exact_min(sys, lo_t, hi_t, start if base_start is None else base_start, route)
+    base = Comparison(base.lower > threshold, base.lower, base.upper, base.z, True, base.trail)
     trails.append(base.trail)
     while base.above and len(findings) < max_findings:
         results = {}
+        # The exact point of the current base problem bounds every hypothesis from below
+        # in O(n) (dual_bound): a parameter that is not pressing on its tolerance there
+        # cannot explain the data when released, and needs no solve.
+        bound = dual_bound(sys, base.z) if not _step_forced("newton") else None
         for j in order:
             if j in released:
                 continue
             lo_j, hi_j = release_bounds(lo, hi, released + [j])
-            cmp = compare_min(sys, lo_j, hi_j, threshold, start=start, route=route, model=model)
+            low = bound(lo_j, hi_j) if bound is not None else -np.inf
+            if low > threshold:
+                cmp = Comparison(True, low, base.upper, base.z, False,
+                                 (Attempt("dual-bound", "gram-bound", "bounded", True,
+                                          "Lagrangian dual bound from the base problem's exact point"),))
+            else:
+                cmp = compare_min(sys, lo_j, hi_j, threshold, start=start, route=route, model=model)
             trails.append(cmp.trail)
             results[j] = cmp
         if not results:
@@ -151,7 +188,9 @@ def isolate(sys: RobustSystem, lo, hi, f_best: float, delta: float, observable, 
         estimates = {j: float(results[j].z[j]) for j in cands if j in results}
         released.extend(cands)
         lo_t, hi_t = release_bounds(lo, hi, released)
-        base = compare_min(sys, lo_t, hi_t, threshold, start=start, route=route, model=model)
+        best_j = min(cands, key=lambda j: results[j].upper if j in results else np.inf)
+        base = exact_min(sys, lo_t, hi_t, results[best_j].z if best_j in results else start, route)
+        base = Comparison(base.lower > threshold, base.lower, base.upper, base.z, True, base.trail)
         trails.append(base.trail)
         findings.append(RawFinding(tuple(cands), explained, float(base.lower - f_best), estimates))
         if explained or not base.above:

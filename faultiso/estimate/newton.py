@@ -55,38 +55,53 @@ def box_qp(h: np.ndarray, b: np.ndarray, lo, hi, z0, max_iter: int | None = None
     objective decreases linearly along that component, which is followed to the first
     bound.  n is the number of parameters (≤ a few tens), so every solve is tiny.
     Bounds with lo = hi pin their coordinate.
+
+    The start is the better of ``z0`` and the unconstrained minimiser clipped to the box,
+    with the clipped coordinates as the first working set: from there a fit with a few
+    active bounds takes one or two solves.
     """
     b = np.asarray(b, dtype=float)
     lo = np.asarray(lo, dtype=float)
     hi = np.asarray(hi, dtype=float)
     n = b.size
-    z = np.clip(np.asarray(z0, dtype=float), lo, hi)
+    z = np.minimum(np.maximum(np.asarray(z0, dtype=float), lo), hi)
     # A coordinate with a zero diagonal has a zero row and column (H is PSD): the objective
     # is linear in it, −2bᵢzᵢ, so it goes to the bound that b's sign picks (or stays).
-    dead = np.diag(h) <= 0.0
+    diag = h.diagonal()
+    dead = diag <= 0.0
     if dead.any():
         z[dead] = np.where(b[dead] > 0, hi[dead], np.where(b[dead] < 0, lo[dead], z[dead]))
     pinned = (lo >= hi) | dead
+    live = ~pinned
+    if live.any():
+        # The unconstrained minimiser over the live coordinates, clipped: a better start
+        # when its objective is lower.
+        zu = z.copy()
+        rhs = b[live] - h[live][:, pinned] @ z[pinned]
+        zu[live] = _solve_psd(h[live][:, live], rhs)
+        zu = np.minimum(np.maximum(zu, lo), hi)
+        if zu @ (h @ zu) - 2.0 * (b @ zu) < z @ (h @ z) - 2.0 * (b @ z):
+            z = zu
     fixed = pinned | (z <= lo) | (z >= hi)
-    tol = 1e-12 * (float(np.max(np.abs(np.diag(h)), initial=0.0)) * (1.0 + float(np.max(np.abs(z), initial=0.0)))
-                   + float(np.max(np.abs(b), initial=0.0)) + 1e-300)
+    tol = 1e-12 * (float(np.abs(diag).max(initial=0.0)) * (1.0 + float(np.abs(z).max(initial=0.0)))
+                   + float(np.abs(b).max(initial=0.0)) + 1e-300)
     stationary = False
+    d = np.zeros(n)
     for _ in range(max_iter or 6 * n + 20):
         g = h @ z - b                      # half the gradient
         ray = False
-        d = np.zeros(n)
         if not stationary:
-            free = np.flatnonzero(~fixed)
-            if free.size:
-                hff = h[np.ix_(free, free)]
+            free = ~fixed
+            d[:] = 0.0
+            if free.any():
+                hff = h[free][:, free]
                 gf = g[free]
                 d_f = _solve_psd(hff, -gf)
                 miss = gf + hff @ d_f      # the part of −g the free block cannot reach
-                if np.linalg.norm(miss) > 1e-9 * (np.linalg.norm(gf) + 1e-300):
+                if miss @ miss > 1e-18 * (gf @ gf) + 1e-300:
                     d_f, ray = -miss, True
                 d[free] = d_f
-            stationary = not ray and float(np.max(np.abs(d), initial=0.0)) <= 1e-14 * (
-                1.0 + float(np.max(np.abs(z), initial=0.0)))
+            stationary = not ray and float(np.abs(d).max()) <= 1e-14 * (1.0 + float(np.abs(z).max()))
         if stationary:
             # Multipliers of the bounds in the working set must be ≥ 0.
             mult = np.where(z <= lo, g, -g)
@@ -97,14 +112,16 @@ def box_qp(h: np.ndarray, b: np.ndarray, lo, hi, z0, max_iter: int | None = None
             fixed[j] = False
             stationary = False
             continue
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_b = np.where(d > 0, (hi - z) / d, np.where(d < 0, (lo - z) / d, np.inf))
+        t_b = np.full(n, np.inf)
+        up, down = d > 0, d < 0
+        t_b[up] = (hi[up] - z[up]) / d[up]
+        t_b[down] = (lo[down] - z[down]) / d[down]
         j = int(np.argmin(t_b))
         t_max = float(t_b[j])
         if ray and not np.isfinite(t_max):
             return z                        # unbounded below: impossible in a finite box
         alpha = t_max if ray else min(1.0, t_max)
-        z = np.clip(z + alpha * d, lo, hi)
+        z = np.minimum(np.maximum(z + alpha * d, lo), hi)
         if alpha >= t_max:
             z[j] = hi[j] if d[j] > 0 else lo[j]
             fixed[j] = True

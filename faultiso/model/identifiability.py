@@ -30,6 +30,7 @@ se its standard error from the model, each ambiguity group counted as one direct
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -50,6 +51,7 @@ POWER = 0.90
 GROUP_THRESHOLD = 0.1
 
 
+@functools.lru_cache(maxsize=64)
 def detection_multiplier(confidence: float = CONFIDENCE, power: float = POWER) -> float:
     """z_{1−α/2} + z_{power}: how many standard errors a detectable effect must span."""
     alpha = 1.0 - confidence
@@ -219,6 +221,7 @@ def identifiability(
     confidence: float = CONFIDENCE,
     power: float = POWER,
     row_weights: np.ndarray | None = None,
+    gram: np.ndarray | None = None,
 ) -> Identifiability:
     """Analyse what the protocol of ``sens`` can identify.
 
@@ -234,31 +237,38 @@ def identifiability(
     confidence, power : float — of the detection decisions
     row_weights : ndarray or None — optional 0/1 (or robust) weight per row; rows of
         weight 0 (outliers, masked samples) are left out
+    gram : ndarray (n, n) or None — ÃᵀÃ of the noise- and tolerance-scaled matrix
+        Ã = A·tol/σ (with the row weights), when the caller already has it
+
+    Everything is computed from the n × n Gram matrix ÃᵀÃ, after one pass over the rows:
+    the singular values and right singular vectors of Ã (and of its column-scaled and
+    projected versions) are the square roots of the eigenvalues and the eigenvectors of
+    the corresponding Gram matrices.  Squaring costs precision only below √ε ≈ 1e-8 of
+    the largest singular value, far under the thresholds used here (≥ 1e-3).
     """
-    a = sens.matrix
     params = sens.parameters
     n = len(params)
     tol = tolerance_vector(params, tolerances)
-    sig = _noise_rows(sens, noise_sigma)
-    w = 1.0 / sig
-    if row_weights is not None:
-        w = w * np.sqrt(np.asarray(row_weights, dtype=float))
-    a_t = (a * w[:, None]) * tol[None, :]
+    if gram is None:
+        sig = _noise_rows(sens, noise_sigma)
+        w = 1.0 / sig
+        if row_weights is not None:
+            w = w * np.sqrt(np.asarray(row_weights, dtype=float))
+        a_t = (sens.matrix * w[:, None]) * tol[None, :]
+        gram = a_t.T @ a_t
+    g_t = 0.5 * (gram + gram.T)
     k_detect = detection_multiplier(confidence, power)
     if detect_sv_min is None:
         detect_sv_min = k_detect
 
-    norms = np.linalg.norm(a_t, axis=0)
+    norms = np.sqrt(np.clip(np.diag(g_t), 0.0, None))
     scale = np.max(norms) if n and np.max(norms) > 0 else 1.0
     zero_col = norms <= 1e-12 * scale
 
     # Fidelity criterion, in column-normalised coordinates, mapped back to tolerance units.
     safe = np.where(zero_col, 1.0, norms)
-    a_c = a_t / safe[None, :]
-    a_c[:, zero_col] = 0.0
-    _, s_c, vt_c = np.linalg.svd(a_c, full_matrices=False) if a_c.shape[0] >= n else _svd_wide(a_c)
-    s_c_full = np.zeros(n)
-    s_c_full[: len(s_c)] = s_c
+    d_c = np.where(zero_col, 0.0, 1.0 / safe)
+    s_c_full, vt_c = _right_singular(g_t * d_c[:, None] * d_c[None, :])
     null_c = (vt_c.T / safe[:, None])[:, s_c_full < fidelity_floor]
     null_zero = np.eye(n)[:, zero_col]
     basis = _orth(np.hstack([null_zero, null_c]))
@@ -267,19 +277,17 @@ def identifiability(
     # ambiguous: the two criteria measure nearly the same weak directions in different
     # metrics, and their singular vectors differ slightly; testing the complement keeps
     # one weak direction from being counted twice.
-    _, s_t, vt_t = np.linalg.svd(a_t, full_matrices=False) if a_t.shape[0] >= n else _svd_wide(a_t)
-    s_t_full = np.zeros(n)
-    s_t_full[: len(s_t)] = s_t
+    s_t_full, _ = _right_singular(g_t)
     outside = np.eye(n) - basis @ basis.T
-    _, s_r, vt_r = np.linalg.svd(a_t @ outside, full_matrices=False) if a_t.shape[0] >= n else _svd_wide(a_t @ outside)
-    s_r_full = np.zeros(n)
-    s_r_full[: len(s_r)] = s_r
+    s_r_full, vt_r = _right_singular(outside @ g_t @ outside)
     cand = vt_r.T
     in_outsidelement = np.linalg.norm(outside @ cand, axis=0) > 0.5
     null_t = cand[:, (s_r_full < detect_sv_min) & in_outsidelement]
     basis = _orth(np.hstack([basis, outside @ null_t]))
     proj = basis @ basis.T
-    rank = int(np.sum(s_t_full > 1e-9 * max(s_t_full.max(initial=0.0), 1e-300)))
+    # Numerical rank: from the Gram matrix, an exactly null direction shows a singular value
+    # of up to ~√ε ≈ 1.5e-8 of the largest, so the threshold sits well above that.
+    rank = int(np.sum(s_t_full > 1e-6 * max(s_t_full.max(initial=0.0), 1e-300)))
 
     # Groups: connected components of |P_ij| >= threshold among members with P_ii >= threshold.
     member = np.diag(proj) >= GROUP_THRESHOLD
@@ -303,10 +311,11 @@ def identifiability(
 
     # Reduced parametrisation: identifiable singles, one column per identifiable group
     # combination; unobservable parameters and null directions dropped.
+    # Each column of the reduced matrix is Ã t for a vector t; its Gram is Tᵀ(ÃᵀÃ)T.
     cols, labels = [], []
     singles = [i for i in range(n) if comp[i] < 0]
     for i in singles:
-        cols.append(a_t[:, i])
+        cols.append(np.eye(n)[i])
         labels.append(("single", i, None))
     group_combos = []
     for g in multi:
@@ -314,7 +323,7 @@ def identifiability(
         # The identifiable combinations are the best-determined directions of the
         # group's own columns (right singular vectors of A_t[:, g], largest first).
         d = int(np.clip(round(float(np.trace(proj[np.ix_(g, g)]))), 1, len(g)))
-        _, _, vt_g = np.linalg.svd(a_t[:, g], full_matrices=False)
+        _, vt_g = _right_singular(g_t[np.ix_(g, g)])
         combos = []
         for k in range(len(g) - d):
             u = vt_g[k]
@@ -322,10 +331,13 @@ def identifiability(
             if wts[np.argmax(np.abs(wts))] < 0:
                 wts = -wts
             combos.append(wts)
-            cols.append(a_t[:, g] @ wts / float(wts @ wts))
+            t_col = np.zeros(n)
+            t_col[g] = wts / float(wts @ wts)
+            cols.append(t_col)
             labels.append(("group", len(group_combos), len(combos) - 1))
         group_combos.append((g, d, combos))
-    cov = _covariance(np.column_stack(cols) if cols else np.zeros((a_t.shape[0], 0)))
+    t_red = np.column_stack(cols) if cols else np.zeros((n, 0))
+    cov = _covariance_from_gram(t_red.T @ g_t @ t_red)
     se_red = np.sqrt(np.clip(np.diag(cov), 0, None)) if cov.size else np.zeros(0)
 
     standard_error: dict[str, float] = {}
@@ -344,8 +356,8 @@ def identifiability(
         # the d directions of the near-null subspace most concentrated on the group.
         _, _, vb = np.linalg.svd(basis[g, :], full_matrices=False)
         dirs = basis @ vb[:d].T
-        sv_c = [np.linalg.norm(a_t @ x) / np.linalg.norm(x * norms) for x in dirs.T]
-        sv_t = [np.linalg.norm(a_t @ x) / np.linalg.norm(x) for x in dirs.T]
+        sv_c = [np.sqrt(max(float(x @ g_t @ x), 0.0)) / np.linalg.norm(x * norms) for x in dirs.T]
+        sv_t = [np.sqrt(max(float(x @ g_t @ x), 0.0)) / np.linalg.norm(x) for x in dirs.T]
         members = tuple(params[i] for i in g)
         if not combos:
             # The whole group is invisible: every member is unobservable.
@@ -384,17 +396,19 @@ def identifiability(
     )
 
 
-def _svd_wide(m: np.ndarray):
-    """SVD padded for matrices with fewer rows than columns."""
-    n = m.shape[1]
-    pad = np.vstack([m, np.zeros((n - m.shape[0], n))])
-    return np.linalg.svd(pad, full_matrices=True)
-
-
-def _covariance(a: np.ndarray) -> np.ndarray:
-    if a.shape[1] == 0:
+def _covariance_from_gram(g: np.ndarray) -> np.ndarray:
+    """(XᵀX)⁺ from the Gram matrix XᵀX: the covariance of a least-squares fit in σ units."""
+    if g.shape[0] == 0:
         return np.zeros((0, 0))
-    return np.linalg.pinv(a.T @ a, rcond=1e-12, hermitian=True)
+    return np.linalg.pinv(g, rcond=1e-12, hermitian=True)
+
+
+def _right_singular(gram: np.ndarray):
+    """Singular values (descending) and right singular vectors (as rows) of any X with
+    XᵀX = ``gram``: the square roots of its eigenvalues and its eigenvectors."""
+    lam, vec = np.linalg.eigh(0.5 * (gram + gram.T))
+    order = np.argsort(lam)[::-1]
+    return np.sqrt(np.clip(lam[order], 0.0, None)), vec[:, order].T
 
 
 def min_column_normalized_sv(sens: Sensitivity, members, tolerances: dict, noise_sigma=0.01) -> tuple[float, float]:

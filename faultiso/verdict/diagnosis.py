@@ -13,6 +13,7 @@ The verdict rules (docs/method.md):
 
 from __future__ import annotations
 
+import functools
 import json
 import threading
 from dataclasses import dataclass, field
@@ -33,7 +34,10 @@ STATUSES = ("within_tolerance", "out_of_tolerance", "undetermined", "not_observa
 STATUS_SLACK = 1e-9
 
 
+@functools.cache
 def _version_of(dist: str) -> str | None:
+    """An installed distribution's version (read once per process: importlib.metadata
+    parses the package metadata on every call, ~1 ms)."""
     try:
         return metadata.version(dist)
     except metadata.PackageNotFoundError:

@@ -96,7 +96,11 @@ def test_platform_north_slaved_gains_nothing_from_headings():
     # Four identical runs: same rank, same groups, singular values only scale by √4.
     assert a1.rank == a4.rank
     assert _groups(a1) == _groups(a4)
-    np.testing.assert_allclose(a4.singular_values_noise, 2.0 * a1.singular_values_noise, rtol=1e-9, atol=1e-9)
+    # Singular values come from the Gram matrix, which resolves them down to √ε ≈ 1.5e-8
+    # of the largest: below that (the null directions) they are numerically zero.
+    resolution = 1e-7 * a4.singular_values_noise.max()
+    np.testing.assert_allclose(a4.singular_values_noise, 2.0 * a1.singular_values_noise, rtol=1e-9,
+                               atol=resolution)
 
 
 def test_free_azimuth_platform_gains_from_azimuth_diversity():
