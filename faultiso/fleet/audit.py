@@ -375,7 +375,7 @@ def run_audit(inputs, out_dir, options: AuditOptions | None = None, **kwargs) ->
 
     spec = ScanSpec(read_options=opts.read_options(), config_hash=cfg, skip_keys=frozenset(done_before))
     engine = make_engine(opts.engine, profile, spec, workers=workers, scheduler=opts.scheduler,
-                         timeout_s=opts.timeout_s)
+                         timeout_s=opts.timeout_s, files=len(paths))
     entries: list[Entry] = []
     first_by_key: dict[str, int] = {}
     checker = DuplicateChecker()

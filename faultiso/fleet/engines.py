@@ -65,9 +65,11 @@ SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_N
 TIMEOUT_GRACE_S = 30.0
 ENGINES = ("local", "dask", "serial")
 
-#: Test-only hook: ``"crash=UNIT,UNIT;hang=UNIT;raise=UNIT"`` makes a worker ``os._exit(13)``,
-#: sleep forever, or raise RuntimeError when it diagnoses a record of that unit_id.  Used by
-#: tests/fleet to prove that such faults stay with their record; never set it in production.
+#: Test-only hook: ``"crash=UNIT,UNIT;hang=UNIT;raise=UNIT;read_crash=UNIT"`` makes a worker
+#: ``os._exit(13)``, sleep forever, or raise RuntimeError when it diagnoses a record of that
+#: unit_id, or (``read_crash``, local file workers) ``os._exit(13)`` when it has read such a
+#: record, before describing it.  Used by tests/fleet to prove that such faults stay with their
+#: record; never set it in production.
 FAULT_HOOK_ENV = "_FAULTISO_TEST_FAULTS"
 #: Benchmark-only switch (``faultiso bench audit --null-diagnosis``): each worker diagnoses its
 #: first record for real and returns that result, re-labelled with each later record's identity
@@ -111,13 +113,17 @@ class RecordTimeout(BaseException):
 # One record, in whatever process runs it
 # ----------------------------------------------------------------------------------------
 
-def _fault_hook(record) -> None:
+def _fault_hook(record, reading: bool = False) -> None:
     spec = os.environ.get(FAULT_HOOK_ENV)
     if not spec:
         return
     for part in spec.split(";"):
         action, _, units = part.partition("=")
+        if (action == "read_crash") != reading:
+            continue
         if record.unit_id in units.split(","):
+            if action == "read_crash":
+                os._exit(13)
             if action == "crash":
                 os._exit(13)
             if action == "hang":
@@ -295,10 +301,12 @@ def _scan_all(paths: list[str], spec):
 def _local_worker_main(conn) -> None:
     """A local worker: single-threaded BLAS, one Diagnoser, files from ``conn`` until None/EOF.
 
+    Tasks: ``("file", file_index, path, start)`` or ``("record", task_id, Record)``.
     Messages to the parent, in this order for each file: ``("head", Head)`` for every
     item, each record's followed (unless its key is in the skip set) by
     ``("out", task_id, result)``; then ``("end", FileEnd)``.  An exception while
     reading (a bug: invalid records are items) sends ``("fail", file_index, text)``.
+    A record task gets its ``("out", task_id, result)``.
     """
     os.environ.update(SINGLE_THREAD_ENV)
     try:
@@ -313,10 +321,16 @@ def _local_worker_main(conn) -> None:
             msg = conn.recv()
             if msg is None:
                 break
-            file_index, path, start = msg
+            if msg[0] == "record":  # a record read by the audit process (LocalRecordEngine)
+                _, task_id, record = msg
+                conn.send(("out", task_id, diagnose_one(diagnoser, record)))
+                continue
+            _, file_index, path, start = msg
             n = start
             try:
                 for head, record in scan_file(path, file_index, spec, start):
+                    if record is not None:
+                        _fault_hook(record, reading=True)
                     conn.send(("head", head))
                     n = head.item_index + 1
                     if record is not None and head.info["key"] not in spec.skip_keys:
@@ -417,7 +431,7 @@ class LocalEngine:
             if w.ready and w.task is None:
                 task = self._queue.popleft()
                 try:
-                    w.conn.send((task.file_index, task.path, task.start))
+                    w.conn.send(("file", task.file_index, task.path, task.start))
                 except (BrokenPipeError, OSError):
                     self._queue.appendleft(task)
                     continue  # its death is noticed by poll()
@@ -531,21 +545,151 @@ class LocalEngine:
         return out
 
     def close(self) -> None:
+        _close_pool(self._pool)
+        self._pool = []
+
+
+def _close_pool(pool: list) -> None:
+    """Stop the workers of ``pool``: idle ones are asked to exit, busy or starting ones are killed."""
+    for w in pool:
+        if not w.ready or w.task is not None or w.current is not None:
+            w.kill()
+            continue
+        with contextlib.suppress(Exception):
+            w.conn.send(None)
+    deadline = time.monotonic() + 5
+    for w in pool:
+        if not w.process.is_alive():
+            continue
+        w.process.join(max(0.0, deadline - time.monotonic()))
+        if w.process.is_alive():
+            w.kill()
+        with contextlib.suppress(Exception):
+            w.conn.close()
+
+
+class LocalRecordEngine:
+    """A pool of ``workers`` processes diagnosing records the audit process reads and sends.
+
+    For inputs with fewer files than workers, where a file per worker would leave
+    workers idle; wrapped in a :class:`ReaderThreadEngine`.  Each worker holds one
+    record at a time (one more waits per worker in this process), so when a worker
+    dies the parent knows which record it held.
+
+    Parameters
+    ----------
+    profile : Profile
+    spec : ScanSpec
+    workers : int — processes
+    timeout_s : float or None — per-record time limit [s]
+    """
+
+    name = "local"
+
+    def __init__(self, profile, spec, *, workers: int, timeout_s: float | None = None):
+        import multiprocessing
+
+        self.profile = profile
+        self.spec = spec
+        self.workers = int(workers)
+        self.timeout_s = timeout_s
+        self._ctx = multiprocessing.get_context("spawn")
+        self._pool: list[_Worker] = []
+        self._pending: deque = deque()  # (task_id, record) waiting for a ready worker
+        self.restarts = 0
+
+    def __repr__(self) -> str:
+        return f"<LocalRecordEngine workers={self.workers} profile={self.profile.name}>"
+
+    def start(self) -> None:
+        self._pool = [_Worker(self._ctx, self.profile, self.spec) for _ in range(self.workers)]
+
+    def in_flight(self) -> int:
+        return len(self._pending) + sum(w.current is not None for w in self._pool)
+
+    def free_slots(self) -> int:
+        # one queued record per worker keeps every worker busy while the parent reads
+        return max(0, 2 * self.workers - self.in_flight())
+
+    def submit(self, task_id, record) -> None:
+        self._pending.append((task_id, record))
+        self._dispatch()
+
+    def _dispatch(self) -> None:
         for w in self._pool:
-            if not w.ready or w.task is not None:  # still importing, or busy with a file: stop it
-                w.kill()
-                continue
-            with contextlib.suppress(Exception):
-                w.conn.send(None)
-        deadline = time.monotonic() + 5
+            if not self._pending:
+                return
+            if w.ready and w.current is None:
+                task_id, record = self._pending.popleft()
+                try:
+                    w.conn.send(("record", task_id, record))
+                except (BrokenPipeError, OSError):
+                    self._pending.appendleft((task_id, record))
+                    continue  # its death is noticed by poll()
+                w.current = (task_id, time.monotonic())
+
+    def _replace(self, w: _Worker) -> None:
+        w.kill()
+        self._pool[self._pool.index(w)] = _Worker(self._ctx, self.profile, self.spec)
+        self.restarts += 1
+
+    def poll(self, timeout: float) -> list[Outcome]:
+        from multiprocessing.connection import wait
+
+        out: list[Outcome] = []
+        now = time.monotonic()
+        if self.timeout_s:
+            busy = [w.current[1] + self.timeout_s - now for w in self._pool if w.current is not None]
+            if busy:
+                timeout = max(0.0, min(timeout, min(busy)))
+        handles = {}
         for w in self._pool:
-            if not w.ready or not w.process.is_alive():
+            handles[w.conn] = w
+            handles[w.process.sentinel] = w
+        ready = wait(list(handles), timeout)
+        seen = set()
+        for h in ready:
+            w = handles[h]
+            if id(w) in seen:
                 continue
-            w.process.join(max(0.0, deadline - time.monotonic()))
-            if w.process.is_alive():
-                w.kill()
-            with contextlib.suppress(Exception):
-                w.conn.close()
+            seen.add(id(w))
+            dead = False
+            try:
+                while w.conn.poll():
+                    msg = w.conn.recv()
+                    if msg[0] == "ready":
+                        w.ready = True
+                        continue
+                    _, task_id, (kind, text, code, message) = msg
+                    w.current = None
+                    out.append(Outcome(task_id, kind, text, code, message))
+            except (EOFError, OSError):
+                dead = True
+            if dead or not w.process.is_alive():
+                w.process.join(1)
+                if w.current is not None:
+                    task_id = w.current[0]
+                    w.current = None
+                    out.append(Outcome(task_id, "crashed", code="worker_crashed", message=(
+                        f"the worker process diagnosing this record died (exit code {w.process.exitcode}); "
+                        "the other records were not affected. Rerun with --resume to retry it; if it dies "
+                        "again, report the record")))
+                elif not w.ready:
+                    raise RuntimeError(f"an audit worker failed to start (exit code {w.process.exitcode})")
+                self._replace(w)
+        if self.timeout_s:
+            now = time.monotonic()
+            for w in list(self._pool):
+                if w.current is not None and now - w.current[1] > self.timeout_s:
+                    task_id = w.current[0]
+                    w.current = None
+                    out.append(Outcome(task_id, "timeout", code="timeout", message=_timeout_message(self.timeout_s)))
+                    self._replace(w)
+        self._dispatch()
+        return out
+
+    def close(self) -> None:
+        _close_pool(self._pool)
         self._pool = []
 
 
@@ -734,7 +878,8 @@ class ReaderThreadEngine:
 
     Parameters
     ----------
-    inner : DaskEngine — takes one Record at a time (``submit``) and returns Outcomes
+    inner : DaskEngine or LocalRecordEngine — takes one Record at a time (``submit``) and
+        returns Outcomes
     spec : ScanSpec — reading options and configuration hash
     """
 
@@ -831,9 +976,16 @@ class ReaderThreadEngine:
 
 
 def make_engine(name: str, profile, spec, *, workers: int, scheduler: str | None = None,
-                timeout_s: float | None = None):
-    """The engine called ``name`` ("local", "dask" or "serial") for files read with ``spec`` (a ScanSpec)."""
+                timeout_s: float | None = None, files: int | None = None):
+    """The engine called ``name`` ("local", "dask" or "serial") for ``files`` input files read with ``spec``.
+
+    The local engine gives each worker whole files to read, unless there are fewer
+    files than workers: then this process reads and the workers diagnose.
+    """
     if name == "local":
+        if files is not None and files < workers:
+            # a file per worker would leave workers idle: read here, diagnose there
+            return ReaderThreadEngine(LocalRecordEngine(profile, spec, workers=workers, timeout_s=timeout_s), spec)
         return LocalEngine(profile, spec, workers=workers, timeout_s=timeout_s)
     if name == "dask":
         return ReaderThreadEngine(DaskEngine(profile, workers=workers, scheduler=scheduler, timeout_s=timeout_s),
@@ -843,6 +995,7 @@ def make_engine(name: str, profile, spec, *, workers: int, scheduler: str | None
     raise ValueError(f"The 'engine' parameter of make_engine must be one of {ENGINES}. Got {name!r} instead.")
 
 
-__all__ = ["Outcome", "RecordTimeout", "SerialEngine", "LocalEngine", "DaskEngine", "ReaderThreadEngine",
+__all__ = ["Outcome", "RecordTimeout", "SerialEngine", "LocalEngine", "LocalRecordEngine", "DaskEngine",
+           "ReaderThreadEngine",
            "make_engine", "ENGINES", "diagnose_one", "diagnose_with_watchdog", "FAULT_HOOK_ENV",
            "SINGLE_THREAD_ENV"]

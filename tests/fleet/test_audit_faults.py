@@ -65,3 +65,31 @@ def test_dask_crash_and_hang_fail_only_their_record(four_units, tmp_path, monkey
     for unit in (RAISE, "EPKS-0403/INS1"):
         assert rows[unit]["verdict"] in ("PASS", "FAIL", "INCONCLUSIVE"), rows[unit]["error"]
     assert result.counts["INVALID"] == 2
+
+
+def test_file_workers_go_on_after_a_crash_hang_and_raise(four_units, tmp_path, monkeypatch):
+    """One worker reading the one file: each fault fails its record and the file goes on past it."""
+    monkeypatch.setenv(FAULT_HOOK_ENV, f"crash={CRASH};hang={HANG};raise={RAISE}")
+    result = run_audit([four_units], tmp_path / "out", engine="local", workers=1, timeout_s=3.0, report=False)
+    rows = _by_unit(tmp_path / "out")
+    assert rows[CRASH]["error_code"] == "worker_crashed" and "exit code 13" in rows[CRASH]["error"]
+    assert rows[HANG]["error_code"] == "timeout"
+    assert rows[RAISE]["error_code"] == "internal_error"
+    assert rows["EPKS-0403/INS1"]["verdict"] in ("PASS", "FAIL", "INCONCLUSIVE")
+    assert result.counts["records"] == 4 and result.counts["diagnosed"] == 1
+
+
+def test_a_worker_dying_twice_while_reading_ends_only_that_file(four_units, small_fleet, tmp_path, monkeypatch):
+    """The records read before the fault are kept, the rest of that file is one error row; other files go on."""
+    # the first unit's only record is the first of four_units' file; its second record is 0403's
+    monkeypatch.setenv(FAULT_HOOK_ENV, "read_crash=EPKS-0403/INS1")
+    inputs = [*sorted(four_units.glob("*.csv.gz")), *sorted(small_fleet.glob("fleet_*.csv.gz"))]
+    result = run_audit(inputs, tmp_path / "out", engine="local", workers=1, report=False)
+    df = pd.read_parquet(tmp_path / "out" / "results.parquet")
+    first = df[df["source_file"] == str(inputs[0])]
+    assert list(first["unit_id"].fillna("")) == [CRASH, ""]
+    lost = first.iloc[1]
+    assert lost["verdict"] == "INVALID" and lost["error_code"] == "worker_crashed"
+    assert "twice at the same place, after its first 1 record(s)" in lost["error"]
+    assert (df[df["source_file"] != str(inputs[0])]["verdict"] != "INVALID").all()
+    assert result.counts["records"] == 2 + 9 and result.exit_code == 3
