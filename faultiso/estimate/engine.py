@@ -179,12 +179,17 @@ def _robust_start(sysm: RobustSystem, y: np.ndarray, sig: np.ndarray, y_smooth: 
             keep[idx] = np.abs(y[idx] - med) <= 5.0 * sig[idx]
     if keep.sum() < sysm.n:
         return None
-    a_k = sysm.a[keep]
+    # Normal equations from the Gram form, less the rows set aside; columns absent from the
+    # data (an unobservable parameter) are left at 0.
+    a_out = sysm.a[~keep]
+    gram = sysm.gram - a_out.T @ a_out
+    rhs = sysm.aty - a_out.T @ sysm.y[~keep]
+    live = np.diag(gram) > 0
+    z = np.zeros(sysm.n)
     try:
-        # Normal equations: n × n, well conditioned in these scaled units; lstsq if singular.
-        z = np.linalg.solve(a_k.T @ a_k, a_k.T @ sysm.y[keep])
+        z[live] = np.linalg.solve(gram[np.ix_(live, live)], rhs[live])
     except np.linalg.LinAlgError:
-        z = np.linalg.lstsq(a_k, sysm.y[keep], rcond=None)[0]
+        z[live] = np.linalg.lstsq(gram[np.ix_(live, live)], rhs[live], rcond=1e-12)[0]
     if not np.all(np.isfinite(z)):
         return None
     return np.clip(z, lo, hi)

@@ -67,9 +67,14 @@ def l1_selection(sys: RobustSystem, lo, hi, weight: float, start=None, route="gr
     from faultiso.estimate.problem import _Centred, _gram_fit
 
     z0 = np.clip(np.zeros(sys.n) if start is None else np.asarray(start, dtype=float), lo, hi)
-    active = np.nonzero(np.abs(sys.residual(z0)) > sys.m)[0]
+    r0 = np.abs(sys.residual(z0))
+    # Far outliers (|r| ≥ 2M, bus glitches) are folded as linear terms, the rows near the
+    # threshold keep their own variable: the program stays small at any row count.
+    far = np.flatnonzero(r0 >= 2.0 * sys.m)
+    active = np.flatnonzero((r0 > sys.m) & (r0 < 2.0 * sys.m))
     try:
-        d, _, status, _ = _gram_fit(_Centred(sys, z0), lo - z0, hi - z0, weight, 1.0, active, "clarabel", z0=z0)
+        cen = _Centred(sys, z0, far, np.sign(sys.residual(z0)[far]))
+        d, _, status, _ = _gram_fit(cen, lo - z0, hi - z0, weight, 1.0, active, "clarabel", z0=z0)
     except Exception:  # noqa: BLE001 - a failed heuristic only loses the ordering
         return ()
     if status not in ("Solved",):

@@ -18,9 +18,13 @@ from faultiso.errors import SolverError
 
 
 def huber(r: np.ndarray, m: float) -> np.ndarray:
-    """Huber's loss ρ_M(r), elementwise (r² inside ±M, 2M|r| − M² outside)."""
+    """Huber's loss ρ_M(r), elementwise (r² inside ±M, 2M|r| − M² outside).
+
+    As c (2|r| − c) with c = min(|r|, M): the same values, without a branch per element.
+    """
     a = np.abs(r)
-    return np.where(a <= m, r * r, 2.0 * m * a - m * m)
+    c = np.minimum(a, m)
+    return c * (2.0 * a - c)
 
 
 def huber_slope(r: np.ndarray, m: float) -> np.ndarray:

@@ -149,12 +149,25 @@ def _uniform_step(t: np.ndarray) -> float | None:
     return None
 
 
-def _run_state_sensitivity(run: Run, f: np.ndarray, mechanization: str) -> np.ndarray:
-    """State sensitivity of one run to the 9 base parameters in SI: shape (samples, 7, 9).
+@lru_cache(maxsize=64)
+def _uniform_rows_cached(f_bytes: bytes, h_s: float, count: int, rows: tuple[int, ...]):
+    """The rows ``rows`` of the stacks of :func:`_uniform_stack_cached`, contiguous."""
+    phis, gams = _uniform_stack_cached(f_bytes, h_s, count)
+    idx = list(rows)
+    out = (np.ascontiguousarray(phis[:, idx, :]), np.ascontiguousarray(gams[:, idx, :]))
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
+def _run_state_sensitivity(run: Run, f: np.ndarray, mechanization: str,
+                           rows: tuple[int, ...] = tuple(range(N_STATES))) -> np.ndarray:
+    """State sensitivity of one run to the 9 base parameters in SI: shape (samples, len(rows), 9),
+    for the error states ``rows`` (all 7 by default).
 
     Evenly sampled runs at one table position take a vectorised route through cached
-    stacks of Φ(kh) and Γ(kh); any other run is propagated sample by sample.  Both
-    are exact.
+    stacks of Φ(kh) and Γ(kh), restricted to the states asked for (a velocity-only record
+    needs 2 of the 7); any other run is propagated sample by sample.  Both are exact.
     """
     h = _uniform_step(run.time_s)
     if h is not None and len(run.positions) == 1 and run.time_s[0] >= 0.0:
@@ -166,11 +179,12 @@ def _run_state_sensitivity(run: Run, f: np.ndarray, mechanization: str) -> np.nd
             phi, gamma = transition(f, t0)
             s0 = phi @ s0
             s0[:, 0:6] += gamma @ g
-        phis, gams = _uniform_stack_cached(np.ascontiguousarray(f).tobytes(), round(h, 9), run.samples)
+        phis, gams = _uniform_rows_cached(np.ascontiguousarray(f).tobytes(), round(h, 9), run.samples,
+                                          tuple(rows))
         out = phis @ s0
         out[:, :, 0:6] += gams @ g
         return out
-    return _run_state_sensitivity_stepwise(run, f, mechanization)
+    return _run_state_sensitivity_stepwise(run, f, mechanization)[:, list(rows), :]
 
 
 def _run_state_sensitivity_stepwise(run: Run, f: np.ndarray, mechanization: str) -> np.ndarray:
@@ -251,16 +265,18 @@ def sensitivity_matrix(
     lat_rad = protocol.lat_deg * DEG
     f = dynamics_matrix(lat_rad, protocol.alt_m, terms)
     blocks, rr, rc, rs, rt = [], [], [], [], []
+    states = sorted({i for ch in channels for i in _CHANNEL_STATES[ch]})
+    at = {state: k for k, state in enumerate(states)}     # error state → row of the stack
     for k, run in enumerate(protocol.runs):
-        st = _run_state_sensitivity(run, f, protocol.mechanization)  # (m, 7, 9)
+        st = _run_state_sensitivity(run, f, protocol.mechanization, tuple(states))  # (m, states, 9)
         m = run.samples
-        run_cols = np.zeros((m, N_STATES, len(parameters)))
+        run_cols = np.zeros((m, len(states), len(parameters)))
         for base, run_idx, j in col_index:
             if run_idx is None or run_idx == k:
                 run_cols[:, :, j] = st[:, :, base]
         run_cols *= si
         for c, ch in enumerate(channels):
-            blocks.append(_channel_rows(run, run_cols, ch, protocol.mechanization))
+            blocks.append(_channel_rows(run, run_cols, ch, at))
             rr.append(np.full(m, k))
             rc.append(np.full(m, c))
             rs.append(np.arange(m))
@@ -276,15 +292,17 @@ def sensitivity_matrix(
     )
 
 
-def _channel_rows(run: Run, run_cols: np.ndarray, channel: str, mechanization: str) -> np.ndarray:
-    if channel == "vn":
-        return run_cols[:, I_DV_N, :]
-    if channel == "ve":
-        return run_cols[:, I_DV_E, :]
-    if channel == "north":
-        return run_cols[:, I_DR_N, :]
-    if channel == "east":
-        return run_cols[:, I_DR_E, :]
+#: The error states each output channel reads.
+_CHANNEL_STATES = {"vn": (I_DV_N,), "ve": (I_DV_E,), "north": (I_DR_N,), "east": (I_DR_E,),
+                   "roll": tuple(range(I_PSI_N, I_PSI_D + 1)), "pitch": tuple(range(I_PSI_N, I_PSI_D + 1)),
+                   "heading": tuple(range(I_PSI_N, I_PSI_D + 1))}
+
+
+def _channel_rows(run: Run, run_cols: np.ndarray, channel: str, at: dict) -> np.ndarray:
+    """The rows of one output channel from the run's state sensitivities (``at`` maps an
+    error state to its row in ``run_cols``)."""
+    if channel in ("vn", "ve", "north", "east"):
+        return run_cols[:, at[_CHANNEL_STATES[channel][0]], :]
     # Attitude outputs: indicated minus table Euler angles, from ψ_n through the
     # inverse of the Euler-error map at each sample's table attitude (the body, for
     # both mechanizations: a platform unit reads body attitude off its gimbals).
@@ -296,5 +314,6 @@ def _channel_rows(run: Run, run_cols: np.ndarray, channel: str, mechanization: s
         if not mask.any():
             continue
         inv = np.linalg.inv(euler_error_to_tilt_n(pos.heading_deg * DEG, pos.pitch_deg * DEG))
-        out[mask] = np.einsum("j,mjp->mp", inv[axis], run_cols[mask, I_PSI_N : I_PSI_D + 1, :])
+        psi = [at[i] for i in range(I_PSI_N, I_PSI_D + 1)]
+        out[mask] = np.einsum("j,mjp->mp", inv[axis], run_cols[mask][:, psi, :])
     return out
