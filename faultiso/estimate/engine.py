@@ -29,7 +29,7 @@ from scipy import stats
 from faultiso.estimate.fit_quality import FitQuality, fit_quality
 from faultiso.estimate.intervals import Interval, profile_intervals
 from faultiso.estimate.isolate import RawFinding, isolate
-from faultiso.estimate.noise import NoiseEstimate, estimate_noise
+from faultiso.estimate.noise import NoiseEstimate, estimate_noise_rows
 from faultiso.estimate.problem import Attempt, LadderExhausted, compare_min, fit
 from faultiso.estimate.system import RobustSystem
 from faultiso.model.identifiability import Identifiability, identifiability, tolerance_vector
@@ -119,33 +119,58 @@ class EngineResult:
         return bool(self.solver_ok and self.f_tol is not None and self.f_tol - self.f_best > self.delta)
 
 
-def _group_rows(row_group: np.ndarray) -> list[np.ndarray]:
-    """The row indices of every run-channel group, in group order (rows are in time order)."""
+def _group_rows(row_group: np.ndarray, count: int) -> list[np.ndarray]:
+    """The row indices of each run-channel group g = run·channels + channel, g < count, in
+    time order (empty for a group without rows)."""
     order = np.argsort(row_group, kind="stable")
-    bounds = np.flatnonzero(np.diff(row_group[order])) + 1
-    return np.split(order, bounds)
+    starts = np.searchsorted(row_group[order], np.arange(count + 1))
+    return [order[starts[g]:starts[g + 1]] for g in range(count)]
+
+
+def _by_length(groups: list) -> dict:
+    """Group positions by row count, so that equal-length run-channels are processed together."""
+    out: dict = {}
+    for g, idx in enumerate(groups):
+        out.setdefault(idx.size, []).append(g)
+    return out
 
 
 def running_median5(v: np.ndarray) -> np.ndarray:
-    """The 5-point running median of v, with edge padding (v itself if shorter than 5)."""
-    if v.size < 5:
+    """The 5-point running median along the last axis of v, with edge padding (v itself if
+    shorter than 5)."""
+    if v.shape[-1] < 5:
         return v
-    window = np.lib.stride_tricks.sliding_window_view(np.pad(v, 2, mode="edge"), 5)
-    return np.partition(window, 2, axis=1)[:, 2]
+    pad = [(0, 0)] * (v.ndim - 1) + [(2, 2)]
+    window = np.lib.stride_tricks.sliding_window_view(np.pad(v, pad, mode="edge"), 5, axis=-1)
+    return np.partition(window, 2, axis=-1)[..., 2]
 
 
-def _noise(sens: Sensitivity, y: np.ndarray, floors: dict):
+def _smooth_groups(y: np.ndarray, groups: list) -> list:
+    """The 5-point running median of every run-channel group of y."""
+    out: list = [None] * len(groups)
+    for _, members in _by_length(groups).items():
+        med = running_median5(np.stack([y[groups[g]] for g in members]))
+        for g, row in zip(members, med, strict=True):
+            out[g] = row
+    return out
+
+
+def _noise(sens: Sensitivity, y: np.ndarray, floors: dict, groups: list):
+    """σ of every run and channel (third differences, faultiso.estimate.noise), as a dict
+    (run index, channel) → NoiseEstimate and per row; ``groups`` from :func:`_group_rows`."""
+    n_ch = len(sens.channels)
     noise = {}
     sig = np.empty(len(y))
-    for k in range(len(sens.protocol.runs)):
-        for c, ch in enumerate(sens.channels):
-            mask = (sens.row_run == k) & (sens.row_channel == c)
-            est = estimate_noise(y[mask], floor=floors.get(ch, 0.0))
+    for _, members in _by_length(groups).items():
+        chans = [sens.channels[g % n_ch] for g in members]
+        ests = estimate_noise_rows(np.stack([y[groups[g]] for g in members]),
+                                   [floors.get(ch, 0.0) for ch in chans])
+        for g, ch, est in zip(members, chans, ests, strict=True):
             if est.sigma <= 0:
                 # A constant channel with no floor: fall back to the channel's floor or a tiny σ.
                 est = NoiseEstimate(max(floors.get(ch, 0.0), 1e-9), est.sigma_white, est.quantum, est.samples)
-            noise[(k, ch)] = est
-            sig[mask] = est.sigma
+            noise[(g // n_ch, ch)] = est
+            sig[groups[g]] = est.sigma
     return noise, sig
 
 
@@ -202,15 +227,15 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
     tol = tolerance_vector(params, settings.tolerances)
     bnd = tolerance_vector(params, settings.bounds)
     lo, hi = -bnd / tol, bnd / tol
-    noise, sig0 = _noise(sens, y, settings.noise_floors)
     trail: list[Attempt] = []
     row_group = sens.row_run * len(sens.channels) + sens.row_channel
+    groups = _group_rows(row_group, len(sens.protocol.runs) * len(sens.channels))
+    noise, sig0 = _noise(sens, y, settings.noise_floors, groups)
 
     def system(sig):
         return RobustSystem(sens.matrix * (tol[None, :] / sig[:, None]), y / sig, settings.huber_m)
 
-    groups = _group_rows(row_group)
-    y_smooth = [running_median5(y[idx]) for idx in groups]
+    y_smooth = _smooth_groups(y, groups)
     sig = _with_fidelity(sig0, y_smooth, groups, settings.model_fidelity)
     sysm = system(sig)          # the one pass over the data: Ã, ỹ and the Gram form ÃᵀÃ, Ãᵀỹ
     analysis = identifiability(sens, settings.tolerances, sig, fidelity_floor=settings.fidelity_floor,
@@ -277,10 +302,12 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
                          and noise[(k, ch)].quantum / np.sqrt(12.0) >= noise[(k, ch)].sigma_white)
                      or noise[(k, ch)].sigma_white < settings.noise_floors.get(ch, 0.0)]
         share = {}
-        for idx in groups:
+        for g, idx in enumerate(groups):
+            if idx.size == 0:
+                continue
             # σ is one value per run-channel group.
             s_eff, s_0 = float(sig[idx[0]]), float(sig0[idx[0]])
-            share[int(row_group[idx[0]])] = max(0.0, 1.0 - (s_0 / s_eff) ** 2) if s_eff > 0 else 0.0
+            share[g] = max(0.0, 1.0 - (s_0 / s_eff) ** 2) if s_eff > 0 else 0.0
         quality = fit_quality(r, settings.huber_m, row_group, n - len(analysis.unobservable), quantized, share)
         residual_si = y - sens.matrix @ (best.z * tol)
         return EngineResult(

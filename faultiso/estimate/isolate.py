@@ -143,7 +143,13 @@ def isolate(sys: RobustSystem, lo, hi, f_best: float, delta: float, observable, 
     threshold = f_best + delta
     model = FrozenModel(sys, start) if start is not None else None
     lo_t, hi_t = release_bounds(lo, hi, released)
-    base = exact_min(sys, lo_t, hi_t, start if base_start is None else base_start, route)
+    first = start if base_start is None else base_start
+    if model is not None and not _step_forced("newton"):
+        # The frozen-class minimiser is usually closer to the base optimum than either point.
+        zq = model.argmin(lo_t, hi_t)
+        if sys.objective(zq) < sys.objective(np.clip(first, lo_t, hi_t)):
+            first = zq
+    base = exact_min(sys, lo_t, hi_t, first, route)
     base = Comparison(base.lower > threshold, base.lower, base.upper, base.z, True, base.trail)
     trails.append(base.trail)
     while base.above and len(findings) < max_findings:

@@ -147,6 +147,8 @@ def ray_min(m: float, r: np.ndarray, d: np.ndarray, lin: float, t_max: float) ->
     dphi0 = float(-(huber_slope(r, m) @ d) - lin)
     if not dphi0 < 0:
         return 0.0
+    if float(-(huber_slope(r - t_max * d, m) @ d) - lin) <= 0.0:
+        return float(t_max)                 # still descending at the end (a full Newton step)
     with np.errstate(divide="ignore", invalid="ignore"):
         t_plus = (r - m) / d
         t_minus = (r + m) / d
@@ -222,12 +224,18 @@ def frozen_quadratic(sys: RobustSystem, r: np.ndarray):
     Inlier rows (|r| ≤ M) contribute their Gram matrix; outlier rows the linear term of
     2M s (ỹ − ãz), s their sign.  Only the outlier rows are touched: H = G − Ã_Oᵀ Ã_O.
     """
-    out = np.flatnonzero(np.abs(r) > sys.m)
-    if out.size == 0:
+    out = np.abs(r) > sys.m
+    k = int(np.count_nonzero(out))
+    if k == 0:
         return sys.gram, sys.aty
-    a_o = sys.a[out]
-    h = sys.gram - a_o.T @ a_o
-    b = sys.aty - a_o.T @ sys.y[out] + sys.m * (a_o.T @ np.sign(r[out]))
+    # b = Σ_I ãᵢỹᵢ + M Σ_O ãᵢsᵢ = Ãᵀv in one pass; H from whichever class has fewer rows.
+    b = sys.a.T @ np.where(out, sys.m * np.sign(r), sys.y)
+    if 2 * k <= sys.rows:
+        a_o = sys.a[out]
+        h = sys.gram - a_o.T @ a_o
+    else:
+        a_i = sys.a[~out]
+        h = a_i.T @ a_i
     return h, b
 
 

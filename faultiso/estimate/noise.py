@@ -52,23 +52,31 @@ def detect_quantum(values: np.ndarray) -> float | None:
     The values are quantised when every value lies (to 1 % of q) on the lattice
     ``values[0] + k q`` with q the smallest non-zero step between sorted distinct values.
     """
-    v = np.asarray(values, dtype=float)
-    if v.size < 8:
-        return None
-    distinct = np.unique(v)
-    if distinct.size < 2:
-        return None
-    steps = np.diff(distinct)
-    q = float(steps.min())
-    if q <= 0 or not np.isfinite(q):
-        return None
-    k = (v - distinct[0]) / q
-    if np.max(np.abs(k - np.round(k))) > 0.01:
-        return None
-    # A genuinely quantised signal reuses its levels: far fewer levels than samples.
-    if distinct.size > 0.8 * v.size:
-        return None
-    return q
+    return _quanta(np.asarray(values, dtype=float)[None, :])[0]
+
+
+def _quanta(v: np.ndarray) -> list:
+    """:func:`detect_quantum` of every row of v (rows of equal length), vectorised."""
+    rows, n = v.shape
+    if n < 8:
+        return [None] * rows
+    srt = np.sort(v, axis=1)
+    steps = np.diff(srt, axis=1)
+    distinct = 1 + np.count_nonzero(steps > 0, axis=1)
+    q = np.where(steps > 0, steps, np.inf).min(axis=1)
+    out = []
+    for i in range(rows):
+        qi = float(q[i])
+        if distinct[i] < 2 or not (np.isfinite(qi) and qi > 0):
+            out.append(None)
+            continue
+        k = (v[i] - srt[i, 0]) / qi
+        # A genuinely quantised signal reuses its levels: far fewer levels than samples.
+        if np.max(np.abs(k - np.round(k))) > 0.01 or distinct[i] > 0.8 * n:
+            out.append(None)
+        else:
+            out.append(qi)
+    return out
 
 
 def estimate_noise(values: np.ndarray, floor: float = 0.0) -> NoiseEstimate:
@@ -79,17 +87,27 @@ def estimate_noise(values: np.ndarray, floor: float = 0.0) -> NoiseEstimate:
     values : ndarray — the channel's samples, in time order [SI]
     floor : float — smallest σ to return [SI] (a profile's noise floor)
     """
+    return estimate_noise_rows(np.asarray(values, dtype=float)[None, :], [floor])[0]
+
+
+def estimate_noise_rows(values: np.ndarray, floors) -> list[NoiseEstimate]:
+    """:func:`estimate_noise` of every row of ``values`` (channels of equal length, one per
+    row, each in time order [SI]) with its floor, in one vectorised pass."""
     v = np.asarray(values, dtype=float)
-    n = v.size
-    q = detect_quantum(v)
+    rows, n = v.shape
+    quanta = _quanta(v)
     if n <= DIFFERENCE_ORDER + 2:
-        white = 0.0
+        white = np.zeros(rows)
     else:
-        d = np.diff(v, n=DIFFERENCE_ORDER)
-        mad = np.median(np.abs(d - np.median(d)))
-        white = float(MAD_TO_SIGMA * mad / sqrt(comb(2 * DIFFERENCE_ORDER, DIFFERENCE_ORDER)))
-    sigma = white
-    if q is not None:
-        sigma = max(sigma, q / sqrt(12.0))
-    sigma = max(sigma, floor)
-    return NoiseEstimate(sigma=float(sigma), sigma_white=white, quantum=q, samples=int(n))
+        d = np.diff(v, n=DIFFERENCE_ORDER, axis=1)
+        mad = np.median(np.abs(d - np.median(d, axis=1, keepdims=True)), axis=1)
+        white = MAD_TO_SIGMA * mad / sqrt(comb(2 * DIFFERENCE_ORDER, DIFFERENCE_ORDER))
+    out = []
+    for i in range(rows):
+        sigma = float(white[i])
+        q = quanta[i]
+        if q is not None:
+            sigma = max(sigma, q / sqrt(12.0))
+        sigma = max(sigma, float(floors[i]))
+        out.append(NoiseEstimate(sigma=float(sigma), sigma_white=float(white[i]), quantum=q, samples=int(n)))
+    return out
