@@ -155,6 +155,8 @@ def ray_min(m: float, r: np.ndarray, d: np.ndarray, lin: float, t_max: float) ->
     ok_p = (t_plus > 0) & (t_plus < t_max)
     ok_m = (t_minus > 0) & (t_minus < t_max)
     crossing = ok_p | ok_m
+    if np.count_nonzero(crossing) > SORT_KINKS_MAX:
+        return _ray_root_bracketed(m, r, d, lin, t_max, dphi0, np.concatenate([t_plus[ok_p], t_minus[ok_m]]))
     first = np.where(ok_p & ok_m, np.minimum(t_plus, t_minus), np.where(ok_p, t_plus, t_minus))
     t_first = float(np.min(first[crossing], initial=t_max))
     tau = 0.5 * t_first
@@ -185,6 +187,41 @@ def ray_min(m: float, r: np.ndarray, d: np.ndarray, lin: float, t_max: float) ->
     if slopes[k] <= 0.0:
         return float(edges[k])
     return float(min(edges[k] - at_edges[k] / slopes[k], edges[k + 1]))
+
+
+#: Above this many kinks on a ray, :func:`ray_min` brackets the root instead of sorting them.
+SORT_KINKS_MAX = 4096
+
+
+def _ray_root_bracketed(m, r, d, lin, t_max, dphi0, kinks) -> float:
+    """The zero of φ' on (0, t_max) by a bracketing secant (Illinois) iteration, exact once
+    no kink lies inside the bracket (φ' is linear there).  O(m) per probe; for rays that
+    cross very many rows' thresholds, where sorting the kinks would cost more."""
+    def dphi(t):
+        return float(-(huber_slope(r - t * d, m) @ d) - lin)
+
+    a_t, ga = 0.0, dphi0                 # φ'(a) < 0 ≤ φ'(b): the true values
+    b_t, gb = float(t_max), dphi(t_max)
+    fa, fb = ga, gb                      # the values the Illinois rule scales
+    side = 0
+    for _ in range(100):
+        if not np.any((kinks > a_t) & (kinks < b_t)):
+            return a_t - ga * (b_t - a_t) / (gb - ga) if gb > ga else a_t
+        t = a_t - fa * (b_t - a_t) / (fb - fa) if fb > fa else 0.5 * (a_t + b_t)
+        if not a_t < t < b_t:
+            t = 0.5 * (a_t + b_t)
+        gt = dphi(t)
+        if gt < 0:
+            a_t, ga, fa = t, gt, gt
+            if side == -1:
+                fb *= 0.5
+            side = -1
+        else:
+            b_t, gb, fb = t, gt, gt
+            if side == +1:
+                fa *= 0.5
+            side = +1
+    return a_t
 
 
 # ----------------------------------------------------------------------------------------

@@ -415,6 +415,12 @@ def _solve(sys: RobustSystem, kind: str, lo, hi, route: str, **kw) -> Solution:
             return Solution(z=z, objective=f, value=f, dual_bound=None, trail=tuple(trail),
                             outliers=np.nonzero(np.abs(r) > sys.m)[0])
         if active is None and use_route == "gram":
+            if start is None and kind == "fit" and not step_forced("newton"):
+                # The L1-penalised fit starts from the exact unpenalised one (Newton, cheap):
+                # the penalty only acts beyond ±tolerance, so the outliers are already the
+                # right ones and the active-set rounds settle in one or two solves.
+                z_plain, _ = newton_polish(sys, _least_squares_start(sys, lo, hi), lo, hi, max_iter=100)
+                start = z_plain
             active = sys.initial_active_set(start)
         try:
             if use_route == "gram":
@@ -464,12 +470,15 @@ def _solve(sys: RobustSystem, kind: str, lo, hi, route: str, **kw) -> Solution:
 
 
 def _least_squares_start(sys: RobustSystem, lo, hi) -> np.ndarray:
-    """The least-squares fit of every row, clipped to the bounds (zero if it fails)."""
+    """The least-squares fit of every row, from the Gram form, clipped to the bounds (columns
+    absent from the data, and a failed solve, give 0)."""
+    live = np.diag(sys.gram) > 0
+    z = np.zeros(sys.n)
     try:
-        z = np.linalg.lstsq(sys.a, sys.y, rcond=None)[0]
+        z[live] = np.linalg.lstsq(sys.gram[np.ix_(live, live)], sys.aty[live], rcond=1e-12)[0]
     except np.linalg.LinAlgError:
-        z = np.zeros(sys.n)
-    return np.clip(z, lo, hi)
+        pass
+    return np.clip(np.where(np.isfinite(z), z, 0.0), lo, hi)
 
 
 def _gram_rounds(sys, kind, lo, hi, active, step, start=None, **kw):

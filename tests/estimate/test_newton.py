@@ -83,3 +83,21 @@ def test_newton_is_the_first_step_of_the_ladder_for_a_plain_fit():
     # The L1-penalised fit (the selection program) is Clarabel's.
     sparse = problem.fit(sys, -np.ones(3) * 5, np.ones(3) * 5, l1_weight=4.0)
     assert sparse.trail[-1].step == "clarabel"
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 100_000), st.floats(0.5, 4.0), st.floats(-5.0, 5.0))
+def test_ray_min_brackets_exactly_when_very_many_rows_cross(seed, t_max, lin):
+    # More kinks than SORT_KINKS_MAX: the bracketing secant route, checked against the sorted one.
+    rng = np.random.default_rng(seed)
+    m = 3.0
+    r = rng.normal(size=3000) * 4.0
+    d = rng.normal(size=3000) * 3.0
+    t_sorted = newton.ray_min(m, r, d, lin, t_max)
+    old = newton.SORT_KINKS_MAX
+    try:
+        newton.SORT_KINKS_MAX = 10
+        t_bracket = newton.ray_min(m, r, d, lin, t_max)
+    finally:
+        newton.SORT_KINKS_MAX = old
+    assert t_bracket == pytest.approx(t_sorted, rel=1e-9, abs=1e-12)
