@@ -66,14 +66,17 @@ def _lagrangian_bound(sys: RobustSystem, cc: np.ndarray, mu: float, f_max: float
 
 
 def _feasible_on_segment(sys: RobustSystem, r_best: np.ndarray, z_best: np.ndarray, z: np.ndarray,
-                         f_best: float, f_max: float) -> np.ndarray | None:
+                         f_best: float, f_max: float, f_z: float | None = None) -> np.ndarray | None:
     """A point of the segment z* → z with loss ≤ f_max: z itself if its loss is, else the
     point where the chord from (0, f*) to (1, f(z)) reaches f_max.
 
     The loss is convex along the segment, so it lies below that chord: the chord's point
     t = (f_max − f*)/(f(z) − f*) is feasible (checked again on every row, and pulled back
-    a little if rounding put it above).  None if no feasible point is found.
+    a little if rounding put it above).  None if no feasible point is found.  ``f_z``, the
+    loss at z when the caller has it, saves a pass.
     """
+    if f_z is not None and f_z <= f_max:
+        return z
     d = sys.a @ (z - z_best)
     f_one = float(huber(r_best - d, sys.m).sum())
     if f_one <= f_max:
@@ -108,7 +111,7 @@ def _refine_endpoint(sys: RobustSystem, cc: np.ndarray, mu: float, z_start: np.n
         f = float(huber(r, sys.m).sum())
         grad_f = -(sys.a.T @ huber_slope(r, sys.m))
         best_outer = min(best_outer, _lagrangian_bound(sys, cc, mu, f_max, z, f, grad_f, lo, hi))
-        z_in = _feasible_on_segment(sys, r_best, z_best, z, f_best, f_max)
+        z_in = _feasible_on_segment(sys, r_best, z_best, z, f_best, f_max, f)
         if z_in is not None:
             best_inner = max(best_inner, float(cc @ z_in))
         if best_outer - best_inner <= ENDPOINT_GAP:
@@ -140,12 +143,11 @@ def _class_endpoint(sys: RobustSystem, cc: np.ndarray, f_max: float, r_start: np
     live = np.diag(sys.gram) > 0
     if np.any(cc[~live] != 0):
         return None
+    r = r_start
     for _ in range(max_rounds):
-        idx = np.flatnonzero(out)
-        a_o, y_o, s_o = sys.a[idx], sys.y[idx], sign[idx]
-        h = sys.gram - a_o.T @ a_o
-        b = sys.aty - a_o.T @ y_o + m * (a_o.T @ s_o)
-        k = sys.yty - float(y_o @ y_o) + float(np.sum(2.0 * m * s_o * y_o)) - m * m * idx.size
+        h, b = frozen_quadratic(sys, r)
+        # The constant of the frozen quadratic: Σ_I ỹ² + Σ_O (2M s ỹ − M²).
+        k = float(np.sum(np.where(out, 2.0 * m * sign * sys.y - m * m, sys.y * sys.y)))
         try:
             sol_live = np.linalg.solve(h[np.ix_(live, live)], np.column_stack([b[live], cc[live]]))
         except np.linalg.LinAlgError:
@@ -237,7 +239,7 @@ def certified_intervals(sys: RobustSystem, cs: np.ndarray, z_best: np.ndarray, f
                     f_s = float(huber(r_s, sys.m).sum())
                     outer = _lagrangian_bound(sys, cc, mu_s, f_max, z_s, f_s,
                                               -(sys.a.T @ huber_slope(r_s, sys.m)), lo, hi)
-                    z_in = _feasible_on_segment(sys, r_best, z_best, z_s, f_best, f_max)
+                    z_in = _feasible_on_segment(sys, r_best, z_best, z_s, f_best, f_max, f_s)
                     if z_in is not None and outer - float(cc @ z_in) <= ENDPOINT_GAP:
                         got = (float(cc @ z_in), outer)
             if got is None:
