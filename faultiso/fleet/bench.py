@@ -14,7 +14,7 @@ every file holds many records, as a station's export does.  Without
 (said in the output).
 
 The figures.  ``diagnosed_per_s`` is records diagnosed per second of wall time
-from the first record sent to a worker to the last result (worker start-up is
+from the engine's start to the last result (worker start-up and the reading are
 included, the final tables are not); ``wall_s`` is the whole audit.  Peak memory
 is the largest sum of the resident set sizes (RSS) of the audit process and all its
 children (workers, a Dask cluster), sampled every 0.25 s: an upper bound, since
