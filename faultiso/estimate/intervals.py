@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from faultiso.estimate.newton import frozen_quadratic, newton_polish
+from faultiso.estimate.newton import frozen_quadratic, newton_polish, solve_psd
 from faultiso.estimate.problem import Attempt, LadderExhausted, Solution, extreme, step_forced
 from faultiso.estimate.system import RobustSystem, huber, huber_slope
 
@@ -148,10 +148,7 @@ def _class_endpoint(sys: RobustSystem, cc: np.ndarray, f_max: float, r_start: np
         h, b = frozen_quadratic(sys, r)
         # The constant of the frozen quadratic: Σ_I ỹ² + Σ_O (2M s ỹ − M²).
         k = float(np.sum(np.where(out, 2.0 * m * sign * sys.y - m * m, sys.y * sys.y)))
-        try:
-            sol_live = np.linalg.solve(h[np.ix_(live, live)], np.column_stack([b[live], cc[live]]))
-        except np.linalg.LinAlgError:
-            return None
+        sol_live = solve_psd(h[live][:, live], np.column_stack([b[live], cc[live]]))
         sol = np.zeros((cc.size, 2))
         sol[live] = sol_live
         sol[~live, 0] = z_ref[~live]

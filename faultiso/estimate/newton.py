@@ -19,6 +19,7 @@ Also here, because they are numpy certificates of the same loss:
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg.lapack import dposv as _dposv
 
 from faultiso.estimate.system import RobustSystem, huber, huber_slope
 
@@ -32,14 +33,17 @@ KKT_TOL_STALLED = 1e-7
 # The n-dimensional step: a box-constrained quadratic program
 # ----------------------------------------------------------------------------------------
 
-def _solve_psd(h: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """A solution of h x = rhs for symmetric positive semidefinite h (least norm if singular)."""
-    try:
-        x = np.linalg.solve(h, rhs)
-        if np.all(np.isfinite(x)):
-            return x
-    except np.linalg.LinAlgError:
-        pass
+def solve_psd(h: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """A solution of h x = rhs for symmetric positive semidefinite h (least norm if singular).
+
+    LAPACK's Cholesky solver dposv, called directly: for these n ≤ a few tens systems the
+    call overhead dominates, and numpy.linalg.solve's was 4× dposv's (4.6 µs against
+    1.1 µs for 9 × 9, measured here).  A matrix that is not positive definite (dposv's
+    info > 0) falls back to a least-squares solve.
+    """
+    _, x, info = _dposv(h, rhs)
+    if info == 0 and np.all(np.isfinite(x)):
+        return x
     return np.linalg.lstsq(h, rhs, rcond=1e-12)[0]
 
 
@@ -78,7 +82,7 @@ def box_qp(h: np.ndarray, b: np.ndarray, lo, hi, z0, max_iter: int | None = None
         # when its objective is lower.
         zu = z.copy()
         rhs = b[live] - h[live][:, pinned] @ z[pinned]
-        zu[live] = _solve_psd(h[live][:, live], rhs)
+        zu[live] = solve_psd(h[live][:, live], rhs)
         zu = np.minimum(np.maximum(zu, lo), hi)
         if zu @ (h @ zu) - 2.0 * (b @ zu) < z @ (h @ z) - 2.0 * (b @ z):
             z = zu
@@ -96,7 +100,7 @@ def box_qp(h: np.ndarray, b: np.ndarray, lo, hi, z0, max_iter: int | None = None
             if free.any():
                 hff = h[free][:, free]
                 gf = g[free]
-                d_f = _solve_psd(hff, -gf)
+                d_f = solve_psd(hff, -gf)
                 miss = gf + hff @ d_f      # the part of −g the free block cannot reach
                 if miss @ miss > 1e-18 * (gf @ gf) + 1e-300:
                     d_f, ray = -miss, True

@@ -216,11 +216,29 @@ class _Triplets:
         self.j.append(idx + c0)
         self.v.append(np.full(k, float(value)))
 
-    def csc(self, shape) -> sparse.csc_matrix:
+    def csc(self, shape, scale: float = 1.0) -> sparse.csc_matrix:
+        """The matrix, times ``scale``; entries given twice are summed."""
         if not self.v:
             return sparse.csc_matrix(shape)
-        return sparse.csc_matrix((np.concatenate(self.v), (np.concatenate(self.i), np.concatenate(self.j))),
-                                 shape=shape)
+        values = np.concatenate(self.v) * scale
+        if shape[0] * shape[1] <= DENSE_ASSEMBLY_MAX:
+            dense = np.zeros(shape)
+            np.add.at(dense, (np.concatenate(self.i), np.concatenate(self.j)), values)
+            return _csc_from_dense(dense)
+        return sparse.csc_matrix((values, (np.concatenate(self.i), np.concatenate(self.j))), shape=shape)
+
+
+#: Largest matrix [entries] assembled densely: below it, a dense array and one direct CSC
+#: build cost less than scipy's COO → CSC conversion (30 µs against 53 µs at 45 × 18).
+DENSE_ASSEMBLY_MAX = 40_000
+
+
+def _csc_from_dense(dense: np.ndarray) -> sparse.csc_matrix:
+    """The CSC form of a small dense matrix, built from its column-major non-zeros."""
+    cols, rows = np.nonzero(dense.T)
+    indptr = np.zeros(dense.shape[1] + 1, dtype=np.int64)
+    np.cumsum(np.count_nonzero(dense, axis=0), out=indptr[1:])
+    return sparse.csc_matrix((dense.T[cols, rows], rows, indptr), shape=dense.shape)
 
 
 def _abs_and_box(t: _Triplets, r0: int, n: int, k: int, iv: int, iu: int) -> int:
@@ -249,7 +267,6 @@ def _gram_fit(sys, lo, hi, l1_weight: float, l1_deadzone: float, active, step, z
     tp.dense(0, 0, np.triu(2.0 * sys.gram))
     tp.dense(0, iv, 2.0 * a_o.T)
     tp.diag(iv, iv, k, 2.0)
-    p = tp.csc((nx, nx))
     q = np.zeros(nx)
     q[iz:iv] = -2.0 * sys.aty + getattr(sys, "lin", 0.0)
     q[iv:iu] = -2.0 * y_o
@@ -273,8 +290,10 @@ def _gram_fit(sys, lo, hi, l1_weight: float, l1_deadzone: float, active, step, z
     amat = ta.csc((rows, nx))
     # Scale the objective to O(1): with many far outliers folded as linear terms, q can be
     # 10⁴ times P's entries, and Clarabel then reported false dual infeasibility.
-    scale = max(1.0, float(np.max(np.abs(q))), float(abs(p).max()) if p.nnz else 1.0)
-    solver = clarabel.DefaultSolver(p / scale, q / scale, amat, bvec, [clarabel.NonnegativeConeT(len(bvec))],
+    p_max = max((float(np.max(np.abs(v))) for v in tp.v if v.size), default=1.0)
+    scale = max(1.0, float(np.max(np.abs(q))), p_max)
+    p = tp.csc((nx, nx), scale=1.0 / scale)
+    solver = clarabel.DefaultSolver(p, q / scale, amat, bvec, [clarabel.NonnegativeConeT(len(bvec))],
                                     _clarabel_settings(step))
     sol = solver.solve()
     x = np.asarray(sol.x)
