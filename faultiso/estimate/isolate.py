@@ -57,12 +57,13 @@ def release_bounds(lo, hi, released) -> tuple[np.ndarray, np.ndarray]:
     return lo_t, hi_t
 
 
-def l1_selection(sys: RobustSystem, lo, hi, weight: float, start=None, route="gram") -> tuple[int, ...]:
-    """Parameters whose excess over tolerance the L1-penalised robust fit leaves non-zero.
+def l1_selection(sys: RobustSystem, lo, hi, weight: float, start=None, route="gram"):
+    """Parameters whose excess over tolerance the L1-penalised robust fit leaves non-zero,
+    largest excess first; returns (selection, Attempt).
 
     A selection heuristic that only orders the hypotheses (every decision comes from a
-    certified comparison), so one folded solve suffices: the rows that are outliers at
-    ``start`` (the best fit) keep their own variable, the others are folded.
+    certified comparison), so one folded Clarabel solve suffices: about ``start`` (the best
+    fit), rows near the threshold keep their own variable, the others are folded.
     """
     from faultiso.estimate.problem import _Centred, _gram_fit
 
@@ -75,14 +76,16 @@ def l1_selection(sys: RobustSystem, lo, hi, weight: float, start=None, route="gr
     try:
         cen = _Centred(sys, z0, far, np.sign(sys.residual(z0)[far]))
         d, _, status, _ = _gram_fit(cen, lo - z0, hi - z0, weight, 1.0, active, "clarabel", z0=z0)
-    except Exception:  # noqa: BLE001 - a failed heuristic only loses the ordering
-        return ()
+    except Exception as exc:  # noqa: BLE001 - a failed heuristic only loses the ordering
+        return (), Attempt("clarabel", "gram-l1", "error", False, f"L1 selection: {type(exc).__name__}: {exc}")
     if status not in ("Solved",):
-        return ()
+        return (), Attempt("clarabel", "gram-l1", status, False, "L1 selection not solved; hypotheses in "
+                           "parameter order")
     z = z0 + d
     excess = np.abs(z) - 1.0
     order = np.argsort(-excess)
-    return tuple(int(j) for j in order if excess[j] > 1e-3)
+    return (tuple(int(j) for j in order if excess[j] > 1e-3),
+            Attempt("clarabel", "gram-l1", status, True, "L1 selection (orders the hypotheses)"))
 
 
 def exact_min(sys: RobustSystem, lo, hi, start, route: str = "gram") -> Comparison:
@@ -133,13 +136,13 @@ def isolate(sys: RobustSystem, lo, hi, f_best: float, delta: float, observable, 
     base_start : ndarray or None — a point near the best fit within tolerance (the FAIL
         test's), where the exact solve of the first base problem starts
     """
-    selected = l1_selection(sys, lo, hi, l1_weight, start=start, route=route)
+    selected, l1_attempt = l1_selection(sys, lo, hi, l1_weight, start=start, route=route)
     order = list(selected) + [j for j in observable if j not in selected]
     order = [j for j in order if j in set(observable)]
     group_of = {j: g for g in groups for j in g}
     released: list[int] = []
     findings: list[RawFinding] = []
-    trails = []
+    trails = [(l1_attempt,)]
     threshold = f_best + delta
     model = FrozenModel(sys, start) if start is not None else None
     lo_t, hi_t = release_bounds(lo, hi, released)
