@@ -29,6 +29,7 @@ from scipy import stats
 from faultiso.estimate.fit_quality import FitQuality, fit_quality
 from faultiso.estimate.intervals import Interval, profile_intervals
 from faultiso.estimate.isolate import RawFinding, isolate
+from faultiso.estimate.newton import newton_polish
 from faultiso.estimate.noise import NoiseEstimate, estimate_noise_rows
 from faultiso.estimate.problem import Attempt, LadderExhausted, compare_min, fit
 from faultiso.estimate.system import RobustSystem
@@ -113,6 +114,8 @@ class EngineResult:
     solver_ok: bool
     failure: str = ""
     f_tol_exact: bool = True              # False: f_tol is a certified bound (lower when FAIL, upper else)
+    z_estimate: np.ndarray | None = None  # reported estimate: identifiable parameterisation (see identifiable_estimate)
+    estimate_basis: str = "full"
 
     @property
     def fail(self) -> bool:
@@ -220,6 +223,41 @@ def _robust_start(sysm: RobustSystem, y: np.ndarray, sig: np.ndarray, y_smooth: 
     return np.clip(z, lo, hi)
 
 
+def identifiable_estimate(sysm: RobustSystem, z_best: np.ndarray, projector: np.ndarray, lo, hi,
+                          f_best: float, delta: float) -> tuple[np.ndarray, str]:
+    """The point estimate in the identifiable parameterisation; (z, how it was obtained).
+
+    The best fit z* moves freely along the ambiguous directions (the span of the
+    identifiability projector: group null directions, unobservable columns), which the
+    data hardly constrain: noise drags them to many tolerances within the physical bounds,
+    and, through weak correlations, drags the estimates of identifiable parameters with
+    them (measured on the benchmark's T_s/4 + 1 min records: errors of 1.3 tolerance
+    units from a null component of 16).  The estimate reported is therefore the robust fit
+    with those directions held at zero — the parameterisation whose standard errors the
+    identifiability analysis states, "an ambiguity group counted as one direction"
+    (diagnosis issue §7).  It is kept only if it lies within the bounds and within the
+    confidence region (loss ≤ f* + Δ), so it always lies inside every reported interval;
+    otherwise z* is reported.  The FAIL test and the intervals use the full model.
+    """
+    lam, vec = np.linalg.eigh(0.5 * (projector + projector.T))
+    q = vec[:, lam <= 0.5]                     # orthonormal basis of the identifiable directions
+    if q.shape[1] == sysm.n:
+        return z_best, "full"
+    if q.shape[1] == 0:
+        return z_best, "full"
+    red = RobustSystem(sysm.a @ q, sysm.y, sysm.m)
+    # Any z within the box has |qᵀz| ≤ ‖z‖ ≤ √n max|bound|: a box for w that excludes nothing.
+    w_max = np.sqrt(sysm.n) * float(max(np.max(np.abs(lo)), np.max(np.abs(hi))))
+    w, _ = newton_polish(red, q.T @ z_best, -w_max * np.ones(q.shape[1]), w_max * np.ones(q.shape[1]),
+                         max_iter=100)
+    if w is None:
+        return z_best, "full"
+    z = q @ w
+    if np.any(z < lo) or np.any(z > hi) or sysm.objective(z) > f_best + delta:
+        return z_best, "full"
+    return z, "identifiable"
+
+
 def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> EngineResult:
     """Estimate, test and isolate; never raises on solver failure (``solver_ok`` is False)."""
     params = sens.parameters
@@ -252,6 +290,7 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
         trail += best.trail
         lo_t, hi_t = np.maximum(lo, -1.0), np.minimum(hi, 1.0)
         f_best = best.objective
+        z_est, est_basis = identifiable_estimate(sysm, best.z, analysis.projector, lo, hi, f_best, delta)
         # The FAIL test, certified by bounds: f_tol − f* > Δ?
         test = compare_min(sysm, lo_t, hi_t, f_best + delta, start=best.z, route=settings.route)
         trail += test.trail
@@ -313,7 +352,7 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
         return EngineResult(
             parameters=params, tolerances=tol, bounds=bnd, analysis=analysis, noise=noise, sigma_rows=sig,
             z_best=best.z, f_best=f_best, f_tol=f_tol, delta=delta, dof_test=k_dirs,
-            f_tol_exact=test.exact,
+            f_tol_exact=test.exact, z_estimate=z_est, estimate_basis=est_basis,
             intervals=intervals, group_intervals=group_intervals, findings=findings, l1_selected=selected,
             quality=quality, residual_si=residual_si, outlier_rows=np.nonzero(np.abs(r) > settings.huber_m)[0],
             trail=tuple(trail), solver_ok=True)

@@ -230,7 +230,7 @@ def assemble(res: EngineResult, sens, record_meta: dict, profile, advice, input_
             entry["status"] = "undetermined"
         elif res.solver_ok and i in res.intervals:
             iv = res.intervals[i]
-            entry["estimate"] = float(res.z_best[i] * tol[i])
+            entry["estimate"] = float(res.z_estimate[i] * tol[i])
             entry["interval"] = [float(iv.low * tol[i]), float(iv.high * tol[i])]
             entry["status"] = _status(iv)
         parameters[name] = entry
@@ -245,7 +245,7 @@ def assemble(res: EngineResult, sens, record_meta: dict, profile, advice, input_
         if res.solver_ok and g.name in res.group_intervals:
             iv = res.group_intervals[g.name]
             idx = [params.index(m) for m in g.members]
-            entry["estimate"] = float(np.dot(g.weights, res.z_best[idx]))
+            entry["estimate"] = float(np.dot(g.weights, res.z_estimate[idx]))
             entry["interval"] = [float(iv.low), float(iv.high)]
             entry["certified"] = bool(iv.low >= -span - STATUS_SLACK and iv.high <= span + STATUS_SLACK)
         groups.append(entry)
@@ -310,6 +310,7 @@ def assemble(res: EngineResult, sens, record_meta: dict, profile, advice, input_
         "test_statistic": None if res.f_tol is None else float(res.f_tol - res.f_best),
         "test_threshold": float(res.delta),
         "test_dof": int(res.dof_test),
+        "estimate_basis": res.estimate_basis,
         "noise": [{"run_id": sens.protocol.runs[k].run_id, "channel": ch, "sigma": e.sigma,
                    "sigma_white": e.sigma_white, "quantum": e.quantum} for (k, ch), e in res.noise.items()],
     }
@@ -414,7 +415,7 @@ def _finding_message(names, f, res, groups, advice) -> str:
         n = names[0]
         j = params.index(n)
         spec = spec_of(n)
-        est = f.estimates.get(j, float(res.z_best[j])) * tol[j]
+        est = f.estimates.get(j, float(res.z_estimate[j])) * tol[j]
         ratio = abs(est) / tol[j]
         return (f"{_label(n)} {_fmt(est, spec.unit)} exceeds {_fmt_tol(tol[j], spec.unit)} "
                 f"({ratio:.1f}×): {_loop_label(n)} out of tolerance")
