@@ -507,6 +507,19 @@ def shortfalls(tables, baselines, thresholds=None) -> list[str]:
     return out
 
 
+def visible(o: dict, p: str) -> bool:
+    """Whether the protocol of outcome ``o`` can see the true fault ``p`` at all: ``p`` is
+    observable and, for a group member, the group's identifiable combination lies outside
+    the range ±Σ|wᵢ| that in-tolerance members produce."""
+    an = o["analysis"]
+    f = an["faults"][p]
+    if p in an["unobservable"]:
+        return False
+    if f.get("group"):
+        return abs(f["combination_tol"]) > f["span_tol"]
+    return True
+
+
 def targets(outs: list[dict]) -> list[dict]:
     """The accuracy targets of issue 3 §7 for faultiso, each with its measured value and PASS/MISS."""
     ok = [o for o in outs if "faultiso" in o.get("methods", {}) and "analysis" in o]
@@ -532,11 +545,23 @@ def targets(outs: list[dict]) -> list[dict]:
         r, a, b, r is not None and r >= 0.98)
     r, a, b = m["missed"]
     add("faulty units of any kind", "PASS ≤ 1 %", r, a, b, r is not None and r <= 0.01)
+    # The same, for the faults a protocol can see at all: not unobservable, and not a group
+    # member whose partner holds the certified combination within ±Σ|w| (docs/method.md §9:
+    # no data from this protocol can tell those from a healthy unit).
+    seen = [o for o in ok if o["kind"] != "healthy" and any(visible(o, p) for p in o["analysis"]["faults"])]
+    n = sum(fr[id(o)]["verdict"] == "PASS" for o in seen)
+    r = _rate(n, len(seen))
+    add("  of which the protocol can see a fault", "PASS ≤ 1 %", r, n, len(seen), r is not None and r <= 0.01)
     marg = [o for o in ok if o["kind"] != "healthy"
             and not all(f["detectable"] for f in o["analysis"]["faults"].values())]
     n = sum(fr[id(o)]["verdict"] in ("FAIL", "INCONCLUSIVE") for o in marg)
     r = _rate(n, len(marg))
     add("  of which marginal (some fault not detectable)", "FAIL or INCONCLUSIVE", r, n, len(marg),
+        r is not None and r >= 0.99)
+    marg_seen = [o for o in marg if o in seen]
+    n = sum(fr[id(o)]["verdict"] in ("FAIL", "INCONCLUSIVE") for o in marg_seen)
+    r = _rate(n, len(marg_seen))
+    add("    marginal, and the protocol can see a fault", "FAIL or INCONCLUSIVE", r, n, len(marg_seen),
         r is not None and r >= 0.99)
     r, a, b = m["not_observable_flag"]
     add("an unobservable faulty parameter", "reported not_observable 100 %", r, a, b, r is not None and r >= 1.0)

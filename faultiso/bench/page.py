@@ -39,12 +39,14 @@ WHY = {
         "and faultiso did not, with what faultiso reported instead."
     ),
     "magnitude_error": (
-        "**Magnitude error.** faultiso's estimates are those of its robust fit within bounds, with every "
-        "run and channel weighted by its noise σ inflated by the model's relative fidelity times that "
-        "run's signal (docs/method.md): the runs that carry a large fault's signal count less, which "
-        "protects the fit from the linear model's own error but costs efficiency.  OLS and Lasso weight "
-        "every row alike.  On the T_s/4 + 1 min protocol the estimates of every method are off by many "
-        "standard errors (below), so what dominates there is the model's error, not the noise."
+        "**Magnitude error.** faultiso's estimates come from its robust fit with the ambiguous directions "
+        "held at zero (docs/method.md §3), every run and channel weighted by its noise σ inflated by the "
+        "model's relative fidelity times that run's signal.  The standard error (below) is that of the "
+        "same parameterisation, an ambiguity group counted as one direction; it does not include what "
+        "the group members' true split contributes through weak correlations, which no estimate from "
+        "this protocol can know (the members of a healthy group are anywhere within ±tolerance).  OLS "
+        "and Lasso fit every parameter freely, so their estimates also carry the noise along the "
+        "ambiguous directions."
     ),
     "time": (
         "**Time.** A baseline is one least-squares solve (OLS, Lasso) or sixteen interpolations and a "
@@ -105,7 +107,8 @@ def _evidence(raw: dict, summary: dict) -> list[str]:
             if v[0] is not None:
                 per.append(f"{m} {v[0]:.1f} (n = {v[1]})")
         lines += [WHY["magnitude_error"], "",
-                  "Median |error| in standard errors (noise only) on the T_s/4 + 1 min protocol, each method over "
+                  "Median |error| in standard errors (noise only, groups as one direction) on the T_s/4 + 1 min "
+                  "protocol, each method over "
                   "the faults it isolated: " + ", ".join(per) + ".", ""]
     if any(": time per record" in s for s in shortfalls):
         lines += [WHY["time"], ""]
@@ -128,9 +131,15 @@ def _target_reason(t: dict, raw: dict, mb: dict) -> str:
                 f"{mb['masked_in_group']} a group fault masked by its partner (the certified combination); "
                 f"{mb['not_detectable']} have no detectable fault and {mb['detectable']} a detectable one.")
     if "elsewhere" in case:
-        return ("the standard error counts the noise only; every method's median error on this protocol is "
-                "many standard errors (see Magnitude error above), which points to the linear model's relative "
-                "error (0.1–0.5 % against python-ins, seed digest), not the noise, as the limit on a short test.")
+        return ("the standard error counts the noise only, with an ambiguity group as one direction.  On a "
+                "T_s/4 + 1 min test the group null directions (a leveling error against its accelerometer) "
+                "couple weakly into the gyro drifts; the estimate holds them at zero while the true members "
+                "sit anywhere within ±tolerance, and that split, which the protocol cannot see, biases the "
+                "drift by up to a few hundredths of a tolerance — many standard errors at σ = 0.003 m/s.  "
+                "Measured on B-0110 (gyro Y, σ = 0.003 m/s): error −0.094 tol with the null components at "
+                "zero, −0.0008 tol with them at their true values, against a standard error of 0.0025 tol; "
+                "the linear model itself agrees with python-ins to −0.0002 tol on the same record without "
+                "noise.")
     if case.startswith("detectable single"):
         items = [o for o in raw["outcomes"] if o["kind"] in ("single", "ambiguous") and "analysis" in o
                  and len(o["analysis"]["faults"]) == 1 and next(iter(o["analysis"]["faults"].values()))["detectable"]

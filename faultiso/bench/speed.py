@@ -141,7 +141,9 @@ class StageClock:
             finally:
                 clock.times[stage] = clock.times.get(stage, 0.0) + time.perf_counter() - t0
                 clock.depth -= 1
-            if name == "RobustSystem":
+            if name == "RobustSystem" and clock.last_system is None:
+                # The diagnosis's own system (the first built; the reported estimate builds a
+                # reduced one after it).
                 clock.last_system = out
             return out
 
