@@ -245,7 +245,7 @@ def identifiable_estimate(sysm: RobustSystem, z_best: np.ndarray, projector: np.
         return z_best, "full"
     if q.shape[1] == 0:
         return z_best, "full"
-    red = RobustSystem(sysm.a @ q, sysm.y, sysm.m)
+    red = sysm.restricted(q)
     # Any z within the box has |qᵀz| ≤ ‖z‖ ≤ √n max|bound|: a box for w that excludes nothing.
     w_max = np.sqrt(sysm.n) * float(max(np.max(np.abs(lo)), np.max(np.abs(hi))))
     w, _ = newton_polish(red, q.T @ z_best, -w_max * np.ones(q.shape[1]), w_max * np.ones(q.shape[1]),
@@ -347,7 +347,8 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
             # σ is one value per run-channel group.
             s_eff, s_0 = float(sig[idx[0]]), float(sig0[idx[0]])
             share[g] = max(0.0, 1.0 - (s_0 / s_eff) ** 2) if s_eff > 0 else 0.0
-        quality = fit_quality(r, settings.huber_m, row_group, n - len(analysis.unobservable), quantized, share)
+        quality = fit_quality(r, settings.huber_m, row_group, n - len(analysis.unobservable), quantized, share,
+                              group_rows=groups)
         residual_si = y - sens.matrix @ (best.z * tol)
         return EngineResult(
             parameters=params, tolerances=tol, bounds=bnd, analysis=analysis, noise=noise, sigma_rows=sig,

@@ -60,7 +60,7 @@ class FitQuality:
 
 
 def fit_quality(r: np.ndarray, huber_m: float, row_group: np.ndarray, n_params: int,
-                quantized_groups=(), correlated_share=None) -> FitQuality:
+                quantized_groups=(), correlated_share=None, group_rows=None) -> FitQuality:
     """Check standardised residuals ``r``; ``row_group`` labels each row's run-channel.
 
     ``correlated_share`` maps a run-channel to the share of its σ² that is the model's
@@ -68,16 +68,20 @@ def fit_quality(r: np.ndarray, huber_m: float, row_group: np.ndarray, n_params: 
     that share, so a residual within the model's stated fidelity is not read as misfit.
     """
     inl = np.abs(r) <= huber_m
-    groups = np.unique(row_group)
+    if group_rows is None:
+        # Row indices of each run-channel, if the caller has not grouped them already.
+        group_rows = {int(g): np.flatnonzero(row_group == g) for g in np.unique(row_group)}
+    else:
+        group_rows = {g: idx for g, idx in enumerate(group_rows) if idx.size}
+    groups = list(group_rows)
     skip = {int(g) for g in quantized_groups}
     dof_share = n_params / max(len(groups), 1)
     worst = (-np.inf, 0.0, 0.0, 0.0, -1)   # (excess, ratio, limit, rho, group) for chi²
     worst_rho = (-np.inf, 0.0, 0.0)        # (excess, rho, limit)
     misfit_group = -1
     for g in groups:
-        mask = row_group == g
-        rg = r[mask]
-        ig = inl[mask]
+        rg = r[group_rows[g]]
+        ig = inl[group_rows[g]]
         n = int(rg.size)
         if n < 5:
             continue

@@ -47,7 +47,7 @@ def solve_psd(h: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     return np.linalg.lstsq(h, rhs, rcond=1e-12)[0]
 
 
-def box_qp(h: np.ndarray, b: np.ndarray, lo, hi, z0, max_iter: int | None = None) -> np.ndarray:
+def box_qp(h: np.ndarray, b: np.ndarray, lo, hi, z0, max_iter: int | None = None, warm: bool = False) -> np.ndarray:
     """Minimise zᵀHz − 2bᵀz over lo ≤ z ≤ hi, for symmetric positive semidefinite H.
 
     The primal active-set method (Nocedal & Wright, *Numerical Optimization*, 2nd ed.,
@@ -62,7 +62,8 @@ def box_qp(h: np.ndarray, b: np.ndarray, lo, hi, z0, max_iter: int | None = None
 
     The start is the better of ``z0`` and the unconstrained minimiser clipped to the box,
     with the clipped coordinates as the first working set: from there a fit with a few
-    active bounds takes one or two solves.
+    active bounds takes one or two solves.  With ``warm``, ``z0`` and the bounds it sits on
+    are the start (the Newton iteration's previous working set, usually the final one).
     """
     b = np.asarray(b, dtype=float)
     lo = np.asarray(lo, dtype=float)
@@ -77,7 +78,7 @@ def box_qp(h: np.ndarray, b: np.ndarray, lo, hi, z0, max_iter: int | None = None
         z[dead] = np.where(b[dead] > 0, hi[dead], np.where(b[dead] < 0, lo[dead], z[dead]))
     pinned = (lo >= hi) | dead
     live = ~pinned
-    if live.any():
+    if live.any() and not warm:
         # The unconstrained minimiser over the live coordinates, clipped: a better start
         # when its objective is lower.
         zu = z.copy()
@@ -306,7 +307,7 @@ def newton_polish(sys: RobustSystem, z: np.ndarray, lo, hi, max_iter: int = 30, 
         if stop is not None and stop(z, float(huber(r, sys.m).sum() - tl @ z), g):
             return z, float("nan")
         h, b = frozen_quadratic(sys, r)
-        step = box_qp(h, b + 0.5 * tl, lo, hi, z) - z
+        step = box_qp(h, b + 0.5 * tl, lo, hi, z, warm=True) - z
         d = sys.a @ step
         t = ray_min(sys.m, r, d, float(tl @ step), 1.0)
         if t <= 0.0:

@@ -65,6 +65,23 @@ class RobustSystem:
         self.yty = float(y @ y)
         self.rows, self.n = a.shape
 
+    def restricted(self, basis: np.ndarray) -> RobustSystem:
+        """The system in the coordinates w of z = basis · w (basis: n × k, orthonormal columns).
+
+        Built from this system's arrays (already checked finite): one product Ã·basis, and
+        the Gram form from the n × n one, basisᵀ(ÃᵀÃ)basis.
+        """
+        out = object.__new__(RobustSystem)
+        out.a = np.asfortranarray(self.a @ basis)
+        out.y = self.y
+        out.m = self.m
+        out.gram = basis.T @ self.gram @ basis
+        out.abs_a_t = np.abs(out.a).T
+        out.aty = basis.T @ self.aty
+        out.yty = self.yty
+        out.rows, out.n = out.a.shape
+        return out
+
     def residual(self, z: np.ndarray) -> np.ndarray:
         return self.y - self.a @ z
 
