@@ -57,31 +57,28 @@ def release_bounds(lo, hi, released) -> tuple[np.ndarray, np.ndarray]:
     return lo_t, hi_t
 
 
-def l1_selection(sys: RobustSystem, lo, hi, weight: float, start=None, route="gram"):
+def l1_selection(sys: RobustSystem, lo, hi, weight: float, model: FrozenModel):
     """Parameters whose excess over tolerance the L1-penalised robust fit leaves non-zero,
     largest excess first; returns (selection, Attempt).
 
-    A selection heuristic that only orders the hypotheses (every decision comes from a
-    certified comparison), so one folded Clarabel solve suffices: about ``start`` (the best
-    fit), rows near the threshold keep their own variable, the others are folded.
+    The sparse program min f(z) + λ Σ max(|zᵢ| − 1, 0) within the bounds, on the robust
+    loss's quadratic model at the best fit (every row's class frozen there: exact near the
+    best fit, from n × n data), solved by Clarabel.  A selection heuristic: it orders the
+    hypotheses and is reported, while every decision comes from a certified comparison.
     """
-    from faultiso.estimate.problem import _Centred, _gram_fit
+    from types import SimpleNamespace
 
-    z0 = np.clip(np.zeros(sys.n) if start is None else np.asarray(start, dtype=float), lo, hi)
-    r0 = np.abs(sys.residual(z0))
-    # Far outliers (|r| ≥ 2M, bus glitches) are folded as linear terms, the rows near the
-    # threshold keep their own variable: the program stays small at any row count.
-    far = np.flatnonzero(r0 >= 2.0 * sys.m)
-    active = np.flatnonzero((r0 > sys.m) & (r0 < 2.0 * sys.m))
+    from faultiso.estimate.problem import _gram_fit
+
+    n = sys.n
+    folded = SimpleNamespace(n=n, m=sys.m, gram=model.h, aty=model.q, yty=0.0, a=sys.a[:0], y=sys.y[:0])
     try:
-        cen = _Centred(sys, z0, far, np.sign(sys.residual(z0)[far]))
-        d, _, status, _ = _gram_fit(cen, lo - z0, hi - z0, weight, 1.0, active, "clarabel", z0=z0)
+        z, _, status, _ = _gram_fit(folded, lo, hi, weight, 1.0, np.zeros(0, dtype=int), "clarabel")
     except Exception as exc:  # noqa: BLE001 - a failed heuristic only loses the ordering
         return (), Attempt("clarabel", "gram-l1", "error", False, f"L1 selection: {type(exc).__name__}: {exc}")
     if status not in ("Solved",):
         return (), Attempt("clarabel", "gram-l1", status, False, "L1 selection not solved; hypotheses in "
                            "parameter order")
-    z = z0 + d
     excess = np.abs(z) - 1.0
     order = np.argsort(-excess)
     return (tuple(int(j) for j in order if excess[j] > 1e-3),
@@ -136,7 +133,8 @@ def isolate(sys: RobustSystem, lo, hi, f_best: float, delta: float, observable, 
     base_start : ndarray or None — a point near the best fit within tolerance (the FAIL
         test's), where the exact solve of the first base problem starts
     """
-    selected, l1_attempt = l1_selection(sys, lo, hi, l1_weight, start=start, route=route)
+    model = FrozenModel(sys, start) if start is not None else FrozenModel(sys, np.clip(np.zeros(sys.n), lo, hi))
+    selected, l1_attempt = l1_selection(sys, lo, hi, l1_weight, model)
     order = list(selected) + [j for j in observable if j not in selected]
     order = [j for j in order if j in set(observable)]
     group_of = {j: g for g in groups for j in g}
@@ -144,7 +142,6 @@ def isolate(sys: RobustSystem, lo, hi, f_best: float, delta: float, observable, 
     findings: list[RawFinding] = []
     trails = [(l1_attempt,)]
     threshold = f_best + delta
-    model = FrozenModel(sys, start) if start is not None else None
     lo_t, hi_t = release_bounds(lo, hi, released)
     first = start if base_start is None else base_start
     if model is not None and not _step_forced("newton"):

@@ -311,6 +311,7 @@ def assemble(res: EngineResult, sens, record_meta: dict, profile, advice, input_
         "test_threshold": float(res.delta),
         "test_dof": int(res.dof_test),
         "estimate_basis": res.estimate_basis,
+        "l1_selection": [res.parameters[j] for j in res.l1_selected],
         "noise": [{"run_id": sens.protocol.runs[k].run_id, "channel": ch, "sigma": e.sigma,
                    "sigma_white": e.sigma_white, "quantum": e.quantum} for (k, ch), e in res.noise.items()],
     }
