@@ -91,6 +91,7 @@ def box_qp(h: np.ndarray, b: np.ndarray, lo, hi, z0, max_iter: int | None = None
     tol = 1e-12 * (float(np.abs(diag).max(initial=0.0)) * (1.0 + float(np.abs(z).max(initial=0.0)))
                    + float(np.abs(b).max(initial=0.0)) + 1e-300)
     stationary = False
+    released = -1
     d = np.zeros(n)
     for _ in range(max_iter or 6 * n + 20):
         g = h @ z - b                      # half the gradient
@@ -103,7 +104,9 @@ def box_qp(h: np.ndarray, b: np.ndarray, lo, hi, z0, max_iter: int | None = None
                 gf = g[free]
                 d_f = solve_psd(hff, -gf)
                 miss = gf + hff @ d_f      # the part of −g the free block cannot reach
-                if miss @ miss > 1e-18 * (gf @ gf) + 1e-300:
+                # A null-space component: a relative residual far above what rounding leaves
+                # in an ill-conditioned but regular block (ε·cond ≈ 1e-9 at cond 1e7).
+                if miss @ miss > 1e-12 * (gf @ gf) + 1e-300 and float(gf @ miss) > 0.0:
                     d_f, ray = -miss, True
                 d[free] = d_f
             stationary = not ray and float(np.abs(d).max()) <= 1e-14 * (1.0 + float(np.abs(z).max()))
@@ -116,6 +119,7 @@ def box_qp(h: np.ndarray, b: np.ndarray, lo, hi, z0, max_iter: int | None = None
                 return z
             fixed[j] = False
             stationary = False
+            released = j
             continue
         t_b = np.full(n, np.inf)
         up, down = d > 0, d < 0
@@ -123,6 +127,16 @@ def box_qp(h: np.ndarray, b: np.ndarray, lo, hi, z0, max_iter: int | None = None
         t_b[down] = (lo[down] - z[down]) / d[down]
         j = int(np.argmin(t_b))
         t_max = float(t_b[j])
+        if j == released and t_max <= 1e-12:
+            # Rounding in an ill-conditioned block made the step push the coordinate just
+            # released back out through its bound (in exact arithmetic it points inward, its
+            # multiplier being negative): minimise along that coordinate alone instead, which
+            # lowers the objective by gⱼ²/hⱼⱼ, and go on.
+            z[j] = min(max(z[j] - g[j] / h[j, j], lo[j]), hi[j])
+            fixed[j] = bool(z[j] <= lo[j] or z[j] >= hi[j])
+            released = -1
+            continue
+        released = -1
         if ray and not np.isfinite(t_max):
             return z                        # unbounded below: impossible in a finite box
         alpha = t_max if ray else min(1.0, t_max)

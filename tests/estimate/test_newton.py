@@ -15,21 +15,27 @@ from faultiso.estimate import newton, problem
 from faultiso.estimate.system import RobustSystem, huber
 
 
-@settings(max_examples=40, deadline=None)
-@given(st.integers(0, 100_000), st.integers(1, 12), st.booleans(), st.floats(0.05, 3.0))
-def test_box_qp_matches_bounded_least_squares(seed, n, dead_column, box):
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 100_000), st.integers(1, 12), st.booleans(), st.floats(0.05, 3.0),
+       st.one_of(st.none(), st.floats(-4.5, -2.0)))
+def test_box_qp_matches_bounded_least_squares(seed, n, dead_column, box, collinear_log10):
     rng = np.random.default_rng(seed)
     a = rng.normal(size=(3 * n + 2, n)) * rng.uniform(0.1, 10.0, n)
+    if collinear_log10 is not None and n >= 3:
+        # A near-collinear pair, as an ambiguity group's members are (condition up to ~1e10).
+        a[:, 2] = a[:, 1] * rng.uniform(0.5, 2.0) + rng.normal(size=a.shape[0]) * 10.0**collinear_log10
     if dead_column:
         a[:, 0] = 0.0                                      # an unobservable parameter
     y = rng.normal(size=a.shape[0]) * 5.0
     lo = -box * rng.uniform(0.5, 1.5, n)
     hi = box * rng.uniform(0.5, 1.5, n)
-    z = newton.box_qp(a.T @ a, a.T @ y, lo, hi, rng.uniform(lo, hi))
-    ref = lsq_linear(a, y, bounds=(lo, hi), method="bvls", tol=1e-12)
-    assert np.all(z >= lo) and np.all(z <= hi)
-    f, f_ref = np.sum((a @ z - y) ** 2), np.sum((a @ ref.x - y) ** 2)
-    assert f <= f_ref + 1e-9 * (1.0 + f_ref)
+    ref = lsq_linear(a, y, bounds=(lo, hi), method="bvls", tol=1e-14)
+    f_ref = np.sum((a @ ref.x - y) ** 2)
+    for warm in (False, True):
+        z = newton.box_qp(a.T @ a, a.T @ y, lo, hi, rng.uniform(lo, hi), warm=warm)
+        assert np.all(z >= lo) and np.all(z <= hi)
+        f = np.sum((a @ z - y) ** 2)
+        assert f <= f_ref + 1e-9 * (1.0 + f_ref)
 
 
 @settings(max_examples=40, deadline=None)
