@@ -143,8 +143,9 @@ def _uniform_step(t: np.ndarray) -> float | None:
     if len(t) < 2:
         return None
     d = np.diff(t)
-    h = float(np.median(d))
-    if h > 0 and np.all(np.abs(d - h) <= 1e-9 * max(1.0, h)):
+    # The mean step; the run is evenly sampled when every step equals it (to 1e-9 s).
+    h = float(t[-1] - t[0]) / (len(t) - 1)
+    if h > 0 and float(np.max(np.abs(d - h))) <= 1e-9 * max(1.0, h):
         return h
     return None
 
