@@ -54,7 +54,8 @@ def _lagrangian_bound(sys: RobustSystem, cc: np.ndarray, mu: float, f_max: float
                       f: float, grad_f: np.ndarray, lo, hi) -> float:
     """A certified upper bound on max cᶜᵀz over {f ≤ f_max, lo ≤ z ≤ hi}, from the point z.
 
-    Weak duality: for μ > 0 the maximum is ≤ max over the box of the Lagrangian
+    Weak duality (Boyd & Vandenberghe, *Convex Optimization*, 2004, §5.1.3): for μ > 0 the
+    maximum is ≤ max over the box of the Lagrangian
     L(z') = cᶜᵀz' − μ (f(z') − f_max).  L is concave, so it lies below its tangent at z,
     and the tangent's maximum over the box is taken coordinate by coordinate — a bound
     computed in numpy from the loss and gradient at z on every row, whatever point z is

@@ -100,7 +100,8 @@ def exact_min(sys: RobustSystem, lo, hi, start, route: str = "gram") -> Comparis
 def dual_bound(sys: RobustSystem, z: np.ndarray):
     """The Lagrangian dual of min Σρ_M over a box, at the dual point that z gives.
 
-    Huber's loss is ρ_M(r) = max_{|u| ≤ M} (2ur − u²), so for any u with |uᵢ| ≤ M and
+    Huber's loss is ρ_M(r) = max_{|u| ≤ M} (2ur − u²) (its conjugate representation; Boyd &
+    Vandenberghe, *Convex Optimization*, 2004, §3.3 and §6.1.2), so for any u with |uᵢ| ≤ M and
     every z', Σρ_M(rᵢ(z')) ≥ 2uᵀỹ − uᵀu − 2(Ãᵀu)ᵀz' (weak duality), whose minimum over
     a box is taken coordinate by coordinate.  With u = clip(r(z), −M, M) the bound is
     tight at z for the box z is optimal in; for a box that only widens some bounds, the

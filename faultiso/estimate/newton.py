@@ -213,7 +213,8 @@ SORT_KINKS_MAX = 4096
 
 
 def _ray_root_bracketed(m, r, d, lin, t_max, dphi0, kinks) -> float:
-    """The zero of φ' on (0, t_max) by a bracketing secant (Illinois) iteration, exact once
+    """The zero of φ' on (0, t_max) by a bracketing secant iteration (the Illinois variant of
+    regula falsi: Dowell & Jarratt, BIT 11 (1971) 168–174), exact once
     no kink lies inside the bracket (φ' is linear there).  O(m) per probe; for rays that
     cross very many rows' thresholds, where sorting the kinks would cost more."""
     def dphi(t):
