@@ -10,15 +10,20 @@ The data's path through an audit::
       → this process admits the heads in input order: DuplicateChecker across files,
         the first occurrence of a record_key stands, later ones are copies
       → diagnoses/<record_key>.json, written atomically as each result arrives
-      → results.parquet, errors.csv, duplicates.csv (input order)
+      → finished entries spilled in input order; results.parquet, errors.csv,
+        duplicates.csv written from the spill
       → trends.parquet (faultiso.fleet.trends), summary.json, audit.html
 
 Memory.  A local worker holds one record at a time; the serial and Dask engines
 read in this process and hold at most ``2 × workers`` records plus a small
-read-ahead queue.  Per record the audit keeps a few hundred bytes of metadata; the
-fleet is never loaded.  Heads of a file read ahead of an earlier, slower one wait
-in memory (a few hundred bytes each) until their turn.  The final tables are built
-from the diagnosis files.
+read-ahead queue.  A record's metadata (an Entry) stays in memory only until it and
+every earlier record are finished; then it goes, in input order, to an unnamed spill
+file beside the outputs (_RowSpill), from which results.parquet, errors.csv and
+duplicates.csv are written at the end, with the diagnosis files.  What grows with
+the fleet is only what later records are checked against: the keys seen (32-byte
+digests, ~120 bytes each) and the DuplicateChecker's digests.  Heads of a file read
+ahead of an earlier, slower one wait in memory (a few hundred bytes each) until
+their turn.
 
 Keys.  ``config_hash`` is the SHA-256 of the profile's sha256, the faultiso
 version and the reading options; ``record_key`` is the SHA-256 of the record's
@@ -199,7 +204,11 @@ def expand_inputs(inputs) -> list[str]:
 
 @dataclass(slots=True)
 class Entry:
-    """One record of the audit (a few hundred bytes; the samples are never kept)."""
+    """One record of the audit (a few hundred bytes; the samples are never kept).
+
+    Held in memory from its admission until it and every earlier entry are finished,
+    then spilled (:class:`_RowSpill`).
+    """
 
     seq: int
     key: str
@@ -376,8 +385,8 @@ def run_audit(inputs, out_dir, options: AuditOptions | None = None, **kwargs) ->
     spec = ScanSpec(read_options=opts.read_options(), config_hash=cfg, skip_keys=frozenset(done_before))
     engine = make_engine(opts.engine, profile, spec, workers=workers, scheduler=opts.scheduler,
                          timeout_s=opts.timeout_s, files=len(paths))
-    entries: list[Entry] = []
-    first_by_key: dict[str, int] = {}
+    rows = _RowSpill(store.root)
+    seen: set[bytes] = set()  # keys admitted (record and invalid), as 32-byte digests
     checker = DuplicateChecker()
     names: dict = {"parameters": set(), "groups": set(), "units": {}, "tolerances": {}}
     counts = {"diagnosed": 0, "resumed": 0}
@@ -385,7 +394,7 @@ def run_audit(inputs, out_dir, options: AuditOptions | None = None, **kwargs) ->
     file_items: dict[int, int] = {}  # file_index -> number of items, once the file is read
     early: dict[tuple, tuple] = {}  # outcomes of records not yet admitted
     pending: dict[tuple, Entry] = {}  # admitted, waiting for their diagnosis
-    written: set[str] = set()  # diagnosis files written by this run
+    written: set[bytes] = set()  # diagnosis files written by this run (keys as 32-byte digests)
 
     def note(entry: Entry, brief: tuple) -> None:
         verdict, params, groups = brief
@@ -418,14 +427,16 @@ def run_audit(inputs, out_dir, options: AuditOptions | None = None, **kwargs) ->
         if o.kind == "ok":
             key = entry.key if entry is not None else head.info["key"]
             # Written as soon as it arrives, whoever computed it: a record key fixes the text.
-            if key not in written and key not in done_before:
+            kb = bytes.fromhex(key)
+            if kb not in written and key not in done_before:
                 store.write_diagnosis(key, o.json_text)
-                written.add(key)
+                written.add(kb)
             brief = _brief(o.json_text)
         result = (o.kind, brief, o.code, o.message)
         if entry is not None:
             del pending[tid]
             settle(entry, result)
+            rows.flush()
         else:
             early[tid] = result
 
@@ -434,6 +445,7 @@ def run_audit(inputs, out_dir, options: AuditOptions | None = None, **kwargs) ->
 
     def admit_in_order() -> None:
         while at[0] < n_files:
+            rows.flush()
             tid = (at[0], at[1])
             head = heads.pop(tid, None)
             if head is None:
@@ -442,7 +454,7 @@ def run_audit(inputs, out_dir, options: AuditOptions | None = None, **kwargs) ->
                     continue
                 return
             at[1] += 1
-            entry = _admit(head, paths[head.file_index], cfg, entries, first_by_key, done_before, checker)
+            entry = _admit(head, paths[head.file_index], cfg, rows, seen, done_before, checker)
             wanted = entry is not None and entry.state == "pending"
             if head.info["kind"] == "record":
                 engine.decide(tid, wanted)
@@ -475,13 +487,14 @@ def run_audit(inputs, out_dir, options: AuditOptions | None = None, **kwargs) ->
                         else:
                             on_outcome(ev)
                     admit_in_order()
+                    rows.flush()
                     now = time.monotonic()
                     if now - last_update > 0.1:
                         last_update = now
                         rate = counts["diagnosed"] / max(now - t_diag0, 1e-9) if counts["diagnosed"] else None
-                        progress.update(len(entries) - len(pending), len(entries) if at[0] >= n_files else None,
+                        progress.update(rows.admitted - len(pending), rows.admitted if at[0] >= n_files else None,
                                         rate)
-                progress.update(len(entries), len(entries), None)
+                progress.update(rows.admitted, rows.admitted, None)
         finally:
             engine.close()
     diag_elapsed = (time.monotonic() - t_diag0) if t_diag0 is not None else 0.0
@@ -489,9 +502,12 @@ def run_audit(inputs, out_dir, options: AuditOptions | None = None, **kwargs) ->
     # ---------------------------------------------------------------- final outputs
     params = _ordered(names["parameters"])
     groups = sorted(names["groups"])
-    _write_results(store, entries, params, groups, names["units"], names["tolerances"])
-    _write_errors(store, entries)
-    n_dups = _write_duplicates(store, entries)
+    rows.flush()
+    assert not rows.held, "every admitted record is finished when the engine is drained"
+    tally = _write_tables(store, rows, params, groups, names["units"], names["tolerances"])
+    rows.close()
+    LAST_MAX_HELD["entries"] = rows.max_held
+    n_dups = tally["duplicates"]
 
     from faultiso.fleet.trends import TrendOptions, iter_trends, write_trends
 
@@ -512,24 +528,16 @@ def run_audit(inputs, out_dir, options: AuditOptions | None = None, **kwargs) ->
 
         html = render_audit_html(summary, results_df, trends, profile=profile, horizon_days=opts.horizon_days)
         atomic_write_text(store.path("audit.html"), html)
-    keep = {e.key for e in entries if e.state == "done"}
-    store.prune(keep)
+    store.prune(_HexKeys(tally["done"]))
 
-    verdicts = {v: 0 for v in ("PASS", "FAIL", "INCONCLUSIVE", "INVALID")}
-    crashed = timeouts = 0
-    for e in entries:
-        if e.state == "done":
-            verdicts[e.verdict] += 1
-        elif e.state == "failed":
-            verdicts["INVALID"] += 1
-            crashed += e.meta.get("failure") == "crashed"
-            timeouts += e.meta.get("failure") == "timeout"
+    verdicts = tally["verdicts"]
+    crashed, timeouts = tally["crashed"], tally["timeout"]
     flagged = tuple((r["unit_id"], r["serial"], r["quantity"], str(r["projected_crossing"]))
                     for r in trends.to_dict("records") if r.get("flagged"))
     flagged_units = len({(f[0], f[1]) for f in flagged})
-    out_counts = {"records": sum(e.state != "copy" for e in entries), **counts, **verdicts,
+    out_counts = {"records": tally["records"], **counts, **verdicts,
                   "worker_crashed": crashed, "timeout": timeouts, "duplicates": n_dups,
-                  "copies": sum(e.state == "copy" for e in entries), "flagged_units": flagged_units}
+                  "copies": tally["copies"], "flagged_units": flagged_units}
     exit_code = EXIT_INVALID if verdicts["INVALID"] else EXIT_OK
     elapsed = time.monotonic() - t0
     manifest.update(status="complete", finished_utc=datetime.now(UTC).isoformat(timespec="seconds"),
@@ -549,52 +557,124 @@ def _brief(json_text: str) -> tuple:
     return d["verdict"], params, [g["name"] for g in d["groups"]]
 
 
-def _admit(head, path: str, cfg: str, entries: list, first_by_key: dict, done_before: set,
+def _admit(head, path: str, cfg: str, rows: _RowSpill, seen: set, done_before: set,
            checker) -> Entry | None:
     """Register one item, in input order; returns its Entry (state pending, done, failed or copy).
 
     ``checker`` (a DuplicateChecker) sees every valid record in input order, so the
     first occurrence of a record stands and later ones are reported as its duplicates.
+    ``seen`` holds the keys admitted so far (32-byte digests): a later record with the
+    key of an earlier one is a copy, whose first occurrence gets the code
+    ``duplicate_record`` when the tables are written (it may be on disk already).
     """
     from faultiso.fleet.scan import digest
 
     info = head.info
-    seq = len(entries)
+    seq = rows.admitted
     if info["kind"] == "record":
         key = info["key"]
+        kb = bytes.fromhex(key)
         dups = checker.add(digest(info))
         meta = {"record_key": key, "content_sha256": info["sha256"], "config_hash": cfg,
                 "unit_id": info["unit_id"], "serial": info["serial"], "test_date": info["test_date"],
                 "system": info["system"], "source_file": path, "source_row": info["first_row"],
                 "warnings": info["warnings"]}
         dup_list = [{"code": e.code, "message": e.message} for e in dups]
-        if key in first_by_key:
-            first = entries[first_by_key[key]]
+        if kb in seen:
             entry = Entry(seq, key, "copy", meta, duplicates=dup_list)
-            if "duplicate_record" not in first.meta.get("duplicate", ""):
-                first.meta["duplicate"] = ",".join(filter(None, [first.meta.get("duplicate"), "duplicate_record"]))
-            entries.append(entry)
+            rows.copied.add(kb)
+            rows.append(entry)
             return entry
         meta["duplicate"] = ",".join(sorted({d["code"] for d in dup_list}))
         state = "done" if key in done_before else "pending"
         entry = Entry(seq, key, state, meta, duplicates=dup_list)
-        first_by_key[key] = seq
-        entries.append(entry)
+        seen.add(kb)
+        rows.append(entry)
         return entry
     src = info["file"] or path
     code, message = info["code"], info["message"]
     key = invalid_key(src, info["row"], code, message, cfg)
+    kb = bytes.fromhex(key)
+    if kb in seen:
+        return None
     meta = {"record_key": key, "content_sha256": None, "config_hash": cfg, "unit_id": None, "serial": None,
             "test_date": None, "system": None, "source_file": src, "source_row": info["row"],
             "error_code": code, "error": message, "failure": "invalid",
             "duplicate": code if code.startswith("duplicate") else ""}
-    if key in first_by_key:
-        return None
     dup_list = [{"code": code, "message": message}] if code.startswith("duplicate") else []
     entry = Entry(seq, key, "failed", meta, verdict="INVALID", duplicates=dup_list)
-    first_by_key[key] = seq
-    entries.append(entry)
+    seen.add(kb)
+    rows.append(entry)
     return entry
+
+
+class _RowSpill:
+    """The audit's entries: those not yet finished in memory, the finished ones on disk.
+
+    Entries join in input order (:meth:`append`).  :meth:`flush` moves the finished
+    entries at the front (done, failed or copy), in order, to an unnamed temporary file
+    beside the outputs (one JSON line each; the file vanishes with the process, even
+    after ``kill -9``), so memory holds only the entries from the oldest one still
+    waiting for its diagnosis onwards: a few per worker, whatever the fleet's size.
+    Iterating yields every spilled entry again, in input order, for the final tables.
+
+    Attributes
+    ----------
+    held : deque — entries in memory, in input order
+    copied : set — keys (32-byte digests) of which a later exact copy was admitted
+    admitted : int — entries appended so far
+    max_held : int — the most entries held at once (for tests/fleet: memory stays flat)
+    """
+
+    def __init__(self, folder):
+        import collections
+        import tempfile
+
+        self._fh = tempfile.TemporaryFile(mode="w+b", dir=folder, prefix=".rows-")
+        self.held: collections.deque = collections.deque()
+        self.copied: set[bytes] = set()
+        self.admitted = 0
+        self.max_held = 0
+
+    def __repr__(self) -> str:
+        return f"<_RowSpill {self.admitted} entries, {len(self.held)} in memory>"
+
+    def append(self, entry: Entry) -> None:
+        self.held.append(entry)
+        self.admitted += 1
+        self.max_held = max(self.max_held, len(self.held))
+
+    def flush(self) -> None:
+        held, write = self.held, self._fh.write
+        while held and held[0].state != "pending":
+            e = held.popleft()
+            write(json.dumps([e.seq, e.key, e.state, e.verdict, e.meta, e.duplicates],
+                             separators=(",", ":")).encode("utf-8") + b"\n")
+
+    def __iter__(self):
+        self._fh.flush()
+        self._fh.seek(0)
+        for line in self._fh:
+            seq, key, state, verdict, meta, dups = json.loads(line)
+            yield Entry(seq, key, state, meta, verdict=verdict, duplicates=dups)
+        self._fh.seek(0, os.SEEK_END)
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+class _HexKeys:
+    """Membership of hex record keys in a set of 32-byte digests (what :meth:`AuditStore.prune` asks)."""
+
+    def __init__(self, digests: set):
+        self._digests = digests
+
+    def __contains__(self, key: str) -> bool:
+        return bytes.fromhex(key) in self._digests
+
+
+#: Test hook: the most entries the last audit of this process held in memory at once.
+LAST_MAX_HELD = {"entries": 0}
 
 
 def _ordered(names) -> list[str]:
@@ -603,8 +683,16 @@ def _ordered(names) -> list[str]:
     return order_parameters(names)
 
 
-def _write_results(store: AuditStore, entries: list, params: list, groups: list, units: dict,
-                   tolerances: dict) -> None:
+def _write_tables(store: AuditStore, rows: _RowSpill, params: list, groups: list, units: dict,
+                  tolerances: dict) -> dict:
+    """results.parquet, errors.csv and duplicates.csv in one pass over the spilled entries.
+
+    Returns the tallies the audit reports: records, copies, verdicts, crashed, timeout,
+    duplicates, and ``done`` (the keys, as 32-byte digests, of the diagnosed records).
+    """
+    import csv
+    import io
+
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -613,6 +701,16 @@ def _write_results(store: AuditStore, entries: list, params: list, groups: list,
     sch = schema(params, groups, units, tolerances).with_metadata({
         b"faultiso.schema": b"faultiso.audit.results/1", b"faultiso.version": __version__.encode()})
     names = sch.names
+    err_buf, dup_buf = io.StringIO(), io.StringIO()
+    errs = csv.writer(err_buf, lineterminator="\n")
+    errs.writerow(["record_key", "source_file", "source_row", "unit_id", "serial", "test_date", "error_code",
+                   "error"])
+    dupw = csv.writer(dup_buf, lineterminator="\n")
+    dupw.writerow(["record_key", "source_file", "source_row", "unit_id", "serial", "test_date", "diagnosed", "code",
+                   "message"])
+    tally = {"records": 0, "copies": 0, "verdicts": {v: 0 for v in ("PASS", "FAIL", "INCONCLUSIVE", "INVALID")},
+             "crashed": 0, "timeout": 0, "duplicates": 0, "done": set()}
+    verdicts = tally["verdicts"]
     with atomic_path(store.path("results.parquet")) as tmp:
         with pq.ParquetWriter(tmp, sch, compression="zstd") as writer:
             batch: list[dict] = []
@@ -623,52 +721,39 @@ def _write_results(store: AuditStore, entries: list, params: list, groups: list,
                 batch.clear()
 
             wrote = False
-            for e in entries:
+            for e in rows:
+                m = e.meta
+                where = [e.key, m["source_file"], "" if m["source_row"] is None else m["source_row"],
+                         m["unit_id"] or "", m["serial"] or "", m["test_date"] or ""]
+                for d in e.duplicates:
+                    diagnosed = "yes" if e.state == "done" else ("as " + e.key[:12] if e.state == "copy" else "no")
+                    dupw.writerow([*where, diagnosed, d["code"], d["message"]])
+                    tally["duplicates"] += 1
                 if e.state == "copy":
+                    tally["copies"] += 1
                     continue
-                d = json.loads(store.read_diagnosis_text(e.key)) if e.state == "done" else None
-                batch.append(flatten(e.meta, d, params, groups))
+                tally["records"] += 1
+                if bytes.fromhex(e.key) in rows.copied and "duplicate_record" not in m.get("duplicate", ""):
+                    m["duplicate"] = ",".join(filter(None, [m.get("duplicate"), "duplicate_record"]))
+                if e.state == "done":
+                    verdicts[e.verdict] += 1
+                    tally["done"].add(bytes.fromhex(e.key))
+                    d = json.loads(store.read_diagnosis_text(e.key))
+                else:
+                    verdicts["INVALID"] += 1
+                    tally["crashed"] += m.get("failure") == "crashed"
+                    tally["timeout"] += m.get("failure") == "timeout"
+                    errs.writerow([*where, m["error_code"], m["error"]])
+                    d = None
+                batch.append(flatten(m, d, params, groups))
                 if len(batch) >= ROW_GROUP:
                     flush()
                     wrote = True
             if batch or not wrote:
                 flush()
-
-
-def _write_errors(store: AuditStore, entries: list) -> None:
-    import csv
-    import io
-
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["record_key", "source_file", "source_row", "unit_id", "serial", "test_date", "error_code", "error"])
-    for e in entries:
-        if e.state == "failed":
-            m = e.meta
-            w.writerow([e.key, m["source_file"], "" if m["source_row"] is None else m["source_row"],
-                        m["unit_id"] or "", m["serial"] or "", m["test_date"] or "", m["error_code"], m["error"]])
-    atomic_write_text(store.path("errors.csv"), buf.getvalue())
-
-
-def _write_duplicates(store: AuditStore, entries: list) -> int:
-    import csv
-    import io
-
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["record_key", "source_file", "source_row", "unit_id", "serial", "test_date", "diagnosed", "code",
-                "message"])
-    n = 0
-    for e in entries:
-        for d in e.duplicates:
-            m = e.meta
-            diagnosed = "yes" if e.state == "done" else ("as " + e.key[:12] if e.state == "copy" else "no")
-            w.writerow([e.key, m["source_file"], "" if m["source_row"] is None else m["source_row"],
-                        m["unit_id"] or "", m["serial"] or "", m["test_date"] or "", diagnosed, d["code"],
-                        d["message"]])
-            n += 1
-    atomic_write_text(store.path("duplicates.csv"), buf.getvalue())
-    return n
+    atomic_write_text(store.path("errors.csv"), err_buf.getvalue())
+    atomic_write_text(store.path("duplicates.csv"), dup_buf.getvalue())
+    return tally
 
 
 def _read_results(store: AuditStore):
