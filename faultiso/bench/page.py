@@ -149,8 +149,51 @@ def _target_reason(t: dict, raw: dict, mb: dict) -> str:
     return "see the tables above."
 
 
-def render_page(accuracy_raw: dict | None, speed_raw: dict | None, calibration: str = "global") -> str:
-    """The Markdown of docs/benchmarks.md from saved results (either may be None)."""
+#: Fleet-audit targets (issue 7 §6): throughput [records/s], 1 → 2-worker scaling [-], peak RSS [MiB].
+AUDIT_TARGETS = {"throughput": 80.0, "scaling": 1.7, "peak_mib": 1024}
+
+
+def _audit_section(raw: dict) -> list[str]:
+    """The fleet-audit section: the rows of `faultiso bench audit --json` and issue 7's targets."""
+    from faultiso.fleet.bench import markdown_row
+
+    rows = raw["rows"]
+    lines = ["## Fleet audit", "",
+             f"- machine: {raw['machine']}",
+             f"- date: {raw['date']}; input `{raw.get('input', '?')}` (10,000 perturbed records of "
+             "datasets/benchmark, docs/fleet.md \"Benchmark\")",
+             f"- code: {_source_line(raw)}",
+             "- command: `" + raw.get("command", "faultiso bench audit") + "`", "",
+             "`diagnosed/s` counts records diagnosed per second from the engine's start to the last result; "
+             "end-to-end includes the final tables, trends and report; peak RSS is the whole process tree.  "
+             "The runs are one after the other in one command; the load average before each is the last "
+             "column (the machine is shared).", "",
+             "| engine | workers | diagnosis | records | diagnosed/s | end-to-end/s | wall [s] | peak RSS [MiB] | load |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    lines += [markdown_row(r) for r in rows]
+    real = [r for r in rows if not r.get("null_diagnosis") and r["engine"] == "local"]
+    by_workers = {r["workers"]: r for r in real}
+    lines += ["", "| target (issue 7 §6) | measured | status |", "|---|---|---|"]
+    if 2 in by_workers:
+        v = by_workers[2]["diagnosed_per_s"]
+        lines.append(f"| ≥ {AUDIT_TARGETS['throughput']:g} records/s on 2 cores, local engine | {v:.1f} | "
+                     f"{'PASS' if v >= AUDIT_TARGETS['throughput'] else 'MISS'} |")
+    if 1 in by_workers and 2 in by_workers:
+        ratio = by_workers[2]["diagnosed_per_s"] / by_workers[1]["diagnosed_per_s"]
+        lines.append(f"| scaling 1 → 2 workers ≥ {AUDIT_TARGETS['scaling']:g}× | {ratio:.2f}× | "
+                     f"{'PASS' if ratio >= AUDIT_TARGETS['scaling'] else 'MISS'} |")
+    if real:
+        peak = max(r["peak_rss_mib"] for r in real)
+        lines.append(f"| peak memory ≤ 1 GB ({AUDIT_TARGETS['peak_mib']} MiB) | {peak} MiB | "
+                     f"{'PASS' if peak <= AUDIT_TARGETS['peak_mib'] else 'MISS'} |")
+    lines += ["", "Memory per record (whether the peak stays flat as the fleet grows) is measured in "
+              "docs/fleet.md, \"Benchmark\".", ""]
+    return lines
+
+
+def render_page(accuracy_raw: dict | None, speed_raw: dict | None, calibration: str = "global",
+                audit_raw: dict | None = None) -> str:
+    """The Markdown of docs/benchmarks.md from saved results (any may be None)."""
     lines = [
         "# Benchmarks",
         "",
@@ -173,7 +216,11 @@ def render_page(accuracy_raw: dict | None, speed_raw: dict | None, calibration: 
             paths.append(path)
         else:
             paths.append("-")
-    lines += [f"faultiso bench page {paths[0]} {paths[1]} -o docs/benchmarks.md", "```", ""]
+    if audit_raw:
+        cmd = audit_raw.get("command") or "faultiso bench audit"
+        lines.append(cmd)
+        paths.append(audit_raw.get("json_path") or "docs/benchmarks/audit.json")
+    lines += [f"faultiso bench page {' '.join(paths)} -o docs/benchmarks.md", "```", ""]
 
     if accuracy_raw:
         summary = acc.summarize(accuracy_raw, calibration)
@@ -235,4 +282,6 @@ def render_page(accuracy_raw: dict | None, speed_raw: dict | None, calibration: 
             "",
         ]
         lines.append(spd.render(speed_raw, markdown=True))
+    if audit_raw:
+        lines += [""] + _audit_section(audit_raw)
     return "\n".join(lines).rstrip() + "\n"

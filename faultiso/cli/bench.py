@@ -117,6 +117,7 @@ def bench_speed(
 def bench_page(
     accuracy_json: str = typer.Argument(..., help="A --json result of 'faultiso bench accuracy' ('-' for none)."),
     speed_json: str = typer.Argument(..., help="A --json result of 'faultiso bench speed' ('-' for none)."),
+    audit_json: str = typer.Argument(None, help="A --json result of 'faultiso bench audit' (optional)."),
     output: str = typer.Option("docs/benchmarks.md", "-o", "--output", help="The Markdown page to write."),
     calibration: str = typer.Option("global", "--calibration", help="'global' or per 'condition'."),
 ):
@@ -131,7 +132,8 @@ def bench_page(
         with _open_json(path, "r") as fh:
             return json.load(fh)
 
-    text = render_page(load(accuracy_json), load(speed_json), calibration)
+    text = render_page(load(accuracy_json), load(speed_json), calibration,
+                       audit_raw=load(audit_json) if audit_json else None)
     with open(output, "w") as fh:
         fh.write(text)
     typer.echo(f"wrote {output} ({len(text.splitlines())} lines)")
@@ -151,6 +153,8 @@ def bench_audit(
     make_only: bool = typer.Option(False, "--make-only", help="Make the input and stop."),
     null_diagnosis: bool = typer.Option(False, "--null-diagnosis", help="Measure the audit machinery alone: "
                                         "each worker re-labels its first diagnosis for every later record."),
+    json_out: str = typer.Option(None, "--json", help="Also write the rows, machine, date and command to this "
+                                 "file (for 'faultiso bench page')."),
 ):
     """Fleet-audit throughput, scaling and peak memory (docs/fleet.md, "Benchmark")."""
     import json
@@ -175,6 +179,20 @@ def bench_audit(
     typer.echo("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         typer.echo(bench.markdown_row(r))
+    if json_out:
+        import shlex
+        import sys
+        from datetime import UTC, datetime
+
+        from faultiso.bench import machine_description, source_revision
+
+        raw = {"schema": "faultiso.bench.audit/1", "machine": machine_description(),
+               "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"), "source": source_revision(),
+               "command": "faultiso " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+               "input": str(input_dir), "rows": rows}
+        with _open_json(json_out, "w") as fh:
+            json.dump(raw, fh, indent=1)
+            fh.write("\n")
 
 
 def _open_json(path: str, mode: str):

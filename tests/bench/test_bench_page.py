@@ -24,7 +24,22 @@ def test_benchmarks_page_is_generated_from_the_saved_results():
         DOCS / "benchmarks.md"
     if not (acc.exists() and spd.exists() and page.exists()):
         pytest.skip("benchmark results not saved in this checkout")
-    expected = render_page(_load(acc), _load(spd))
+    audit = DOCS / "benchmarks" / "audit.json"
+    expected = render_page(_load(acc), _load(spd), audit_raw=_load(audit) if audit.exists() else None)
     assert page.read_text(encoding="utf-8") == expected, (
         "docs/benchmarks.md differs from the page its saved results render; regenerate it with "
-        "'faultiso bench page docs/benchmarks/accuracy.json.gz docs/benchmarks/speed.json -o docs/benchmarks.md'")
+        "'faultiso bench page docs/benchmarks/accuracy.json.gz docs/benchmarks/speed.json "
+        "docs/benchmarks/audit.json -o docs/benchmarks.md'")
+
+
+def test_audit_section_states_the_fleet_targets():
+    rows = [{"engine": "local", "workers": w, "null_diagnosis": False, "records": 100, "diagnosed": 100,
+             "diagnosed_per_s": v, "wall_s": 1.0, "end_to_end_per_s": v, "peak_rss_mib": 600,
+             "peak_parent_rss_mib": 300, "load_before": [1.0, 1.0, 1.0], "load_after": [1.0, 1.0, 1.0],
+             "exit_code": 0} for w, v in ((1, 50.0), (2, 90.0))]
+    raw = {"machine": "test machine", "date": "2026-12-14 00:00 UTC", "command": "faultiso bench audit",
+           "rows": rows}
+    text = render_page(None, None, audit_raw=raw)
+    assert "| ≥ 80 records/s on 2 cores, local engine | 90.0 | PASS |" in text
+    assert "| scaling 1 → 2 workers ≥ 1.7× | 1.80× | PASS |" in text
+    assert "| peak memory ≤ 1 GB (1024 MiB) | 600 MiB | PASS |" in text
