@@ -75,7 +75,9 @@ def box_qp(h: np.ndarray, b: np.ndarray, lo, hi, z0, max_iter: int | None = None
     diag = h.diagonal()
     dead = diag <= 0.0
     if dead.any():
-        z[dead] = np.where(b[dead] > 0, hi[dead], np.where(b[dead] < 0, lo[dead], z[dead]))
+        for i in np.flatnonzero(dead):     # usually one column (an unobservable parameter)
+            if b[i] != 0.0:
+                z[i] = hi[i] if b[i] > 0 else lo[i]
     pinned = (lo >= hi) | dead
     live = ~pinned
     if live.any() and not warm:
@@ -102,14 +104,20 @@ def box_qp(h: np.ndarray, b: np.ndarray, lo, hi, z0, max_iter: int | None = None
             if free.any():
                 hff = h[free][:, free]
                 gf = g[free]
-                d_f = solve_psd(hff, -gf)
-                miss = gf + hff @ d_f      # the part of −g the free block cannot reach
-                # A null-space component: a relative residual far above what rounding leaves
-                # in an ill-conditioned but regular block (ε·cond ≈ 1e-9 at cond 1e7).
-                if miss @ miss > 1e-12 * (gf @ gf) + 1e-300 and float(gf @ miss) > 0.0:
-                    d_f, ray = -miss, True
+                _, d_f, info = _dposv(hff, -gf)
+                if info != 0:
+                    # Not positive definite: the least-norm step, and the part of −g the
+                    # free block cannot reach (its null space), if any, to follow to a bound.
+                    d_f = np.linalg.lstsq(hff, -gf, rcond=1e-12)[0]
+                    miss = gf + hff @ d_f
+                    # A null-space component: a relative residual far above what rounding
+                    # leaves in an ill-conditioned but regular block (ε·cond ≈ 1e-9 at 1e7).
+                    if miss @ miss > 1e-12 * (gf @ gf) + 1e-300 and float(gf @ miss) > 0.0:
+                        d_f, ray = -miss, True
                 d[free] = d_f
-            stationary = not ray and float(np.abs(d).max()) <= 1e-14 * (1.0 + float(np.abs(z).max()))
+                stationary = not ray and float(np.abs(d_f).max()) <= 1e-14 * (1.0 + float(np.abs(z).max()))
+            else:
+                stationary = True
         if stationary:
             # Multipliers of the bounds in the working set must be ≥ 0.
             mult = np.where(z <= lo, g, -g)
@@ -121,10 +129,8 @@ def box_qp(h: np.ndarray, b: np.ndarray, lo, hi, z0, max_iter: int | None = None
             stationary = False
             released = j
             continue
-        t_b = np.full(n, np.inf)
-        up, down = d > 0, d < 0
-        t_b[up] = (hi[up] - z[up]) / d[up]
-        t_b[down] = (lo[down] - z[down]) / d[down]
+        # Ratio test: the step length at which each moving coordinate meets its bound.
+        t_b = np.divide(np.where(d > 0, hi - z, lo - z), d, out=np.full(n, np.inf), where=d != 0)
         j = int(np.argmin(t_b))
         t_max = float(t_b[j])
         if j == released and t_max <= 1e-12:
