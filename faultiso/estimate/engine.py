@@ -29,7 +29,7 @@ from scipy import stats
 from faultiso.estimate.fit_quality import FitQuality, fit_quality
 from faultiso.estimate.intervals import Interval, profile_intervals
 from faultiso.estimate.isolate import RawFinding, isolate
-from faultiso.estimate.newton import newton_polish
+from faultiso.estimate.newton import frozen_quadratic, newton_polish, solve_psd
 from faultiso.estimate.noise import NoiseEstimate, estimate_noise_rows
 from faultiso.estimate.problem import Attempt, LadderExhausted, compare_min, fit
 from faultiso.estimate.system import RobustSystem
@@ -245,14 +245,23 @@ def identifiable_estimate(sysm: RobustSystem, z_best: np.ndarray, projector: np.
         return z_best, "full"
     if q.shape[1] == 0:
         return z_best, "full"
-    red = sysm.restricted(q)
-    # Any z within the box has |qᵀz| ≤ ‖z‖ ≤ √n max|bound|: a box for w that excludes nothing.
-    w_max = np.sqrt(sysm.n) * float(max(np.max(np.abs(lo)), np.max(np.abs(hi))))
-    w, _ = newton_polish(red, q.T @ z_best, -w_max * np.ones(q.shape[1]), w_max * np.ones(q.shape[1]),
-                         max_iter=100)
-    if w is None:
-        return z_best, "full"
+    # First the closed form with every row's class frozen at z*: w = (QᵀHQ)⁻¹Qᵀb.  Where the
+    # classes at z = Qw are those at z*, the restricted loss's gradient Qᵀ∇f(z) = 2(QᵀHQw − Qᵀb)
+    # is zero there: z is the restricted optimum (it is convex), and no iteration is needed.
+    r_best = sysm.residual(z_best)
+    h, b = frozen_quadratic(sysm, r_best)
+    w = solve_psd(q.T @ h @ q, q.T @ b)
     z = q @ w
+    r = sysm.residual(z)
+    out0, out1 = np.abs(r_best) > sysm.m, np.abs(r) > sysm.m
+    if not (np.array_equal(out0, out1) and np.array_equal(np.sign(r[out1]), np.sign(r_best[out0]))):
+        red = sysm.restricted(q)
+        # Any z within the box has |qᵀz| ≤ ‖z‖ ≤ √n max|bound|: a box for w that excludes nothing.
+        w_max = np.sqrt(sysm.n) * float(max(np.max(np.abs(lo)), np.max(np.abs(hi))))
+        w, _ = newton_polish(red, w, -w_max * np.ones(q.shape[1]), w_max * np.ones(q.shape[1]), max_iter=100)
+        if w is None:
+            return z_best, "full"
+        z = q @ w
     if np.any(z < lo) or np.any(z > hi) or sysm.objective(z) > f_best + delta:
         return z_best, "full"
     return z, "identifiable"
