@@ -285,7 +285,8 @@ def frozen_quadratic(sys: RobustSystem, r: np.ndarray):
     """(H, b) of the loss with every row's class frozen at residual r: zᵀHz − 2bᵀz + const.
 
     Inlier rows (|r| ≤ M) contribute their Gram matrix; outlier rows the linear term of
-    2M s (ỹ − ãz), s their sign.  Only the outlier rows are touched: H = G − Ã_Oᵀ Ã_O.
+    2M s (ỹ − ãz), s their sign.  H = G − Ã_OᵀÃ_O from the outlier rows, or Ã_IᵀÃ_I when
+    the inliers are fewer; b in one pass over the rows.
     """
     out = np.abs(r) > sys.m
     k = int(np.count_nonzero(out))
