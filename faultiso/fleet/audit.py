@@ -500,6 +500,11 @@ def run_audit(inputs, out_dir, options: AuditOptions | None = None, **kwargs) ->
     diag_elapsed = (time.monotonic() - t_diag0) if t_diag0 is not None else 0.0
 
     # ---------------------------------------------------------------- final outputs
+    # What later records were checked against is no longer needed: let it go before the
+    # final tables, whose peak it would otherwise add to (it grows with the fleet).
+    checker = None
+    for held in (seen, written, heads, early, pending, done_before):
+        held.clear()
     params = _ordered(names["parameters"])
     groups = sorted(names["groups"])
     rows.flush()

@@ -170,16 +170,18 @@ def _distribution_plot(results, profile) -> str | None:
     from faultiso.fleet.results import groups_of, parameters_of
     from faultiso.report.plots import figure_data_uri
 
-    valid = results[results["verdict"] != "INVALID"]
+    # column by column, through a mask: filtering the whole table would copy every column
+    is_valid = (results["verdict"] != "INVALID").to_numpy()
+    columns = list(results.columns)
     series = []
-    for name in parameters_of(list(valid.columns)):
-        v = valid[f"{name}_estimate"].to_numpy(dtype=float) / profile.tolerance_of(name)
+    for name in parameters_of(columns):
+        v = results[f"{name}_estimate"].to_numpy(dtype=float)[is_valid] / profile.tolerance_of(name)
         v = v[np.isfinite(v)]
         if len(v):
             series.append((name, v))
-    for name in groups_of(list(valid.columns)):
-        lim = valid[f"{name}_limit"].to_numpy(dtype=float)
-        v = valid[f"{name}_estimate"].to_numpy(dtype=float) / lim
+    for name in groups_of(columns):
+        lim = results[f"{name}_limit"].to_numpy(dtype=float)[is_valid]
+        v = results[f"{name}_estimate"].to_numpy(dtype=float)[is_valid] / lim
         v = v[np.isfinite(v)]
         if len(v):
             series.append((name, v))

@@ -67,10 +67,14 @@ def fleet_summary(results, trends, *, profile, horizon_days: float) -> dict:
     """The summary tables as a JSON-ready dict (written to summary.json and shown in audit.html)."""
     n = len(results)
     counts = {v: int((results["verdict"] == v).sum()) for v in VERDICTS}
-    valid = results[results["verdict"] != "INVALID"]
-    nv = len(valid)
     params = _parameters(results)
     groups = _groups(results)
+    # the valid records, with only the columns read below (a row filter copies what it is given)
+    wanted = ["unit_id", "serial", "test_date", "record_key", "verdict", "findings"]
+    wanted += [f"{p}_{x}" for p in params for x in ("estimate", "status")]
+    wanted += [f"{g}_{x}" for g in groups for x in ("estimate", "limit")]
+    valid = results.loc[results["verdict"] != "INVALID", [c for c in wanted if c in results.columns]]
+    nv = len(valid)
     members = {}
     for g in groups:
         for m in g.split("+"):
@@ -110,11 +114,13 @@ def fleet_summary(results, trends, *, profile, horizon_days: float) -> dict:
     most_undetermined = sorted((r for r in by_parameter if r["undetermined"]),
                                key=lambda r: (-r["undetermined"], r["parameter"]))
 
-    results = results.copy()
-    results["year"] = pd.Series([str(d.year) if d is not None and d == d else None for d in results["test_date"]],
-                                index=results.index, dtype=object)
-    by_system = _verdict_table(results, "system")
-    by_year = _verdict_table(results, "year")
+    # the year as a two-column frame of its own: copying the whole results table for it costs a table
+    years = pd.DataFrame({"verdict": results["verdict"], "year": pd.Series(
+        [str(d.year) if d is not None and d == d else None for d in results["test_date"]],
+        index=results.index, dtype=object)})
+    by_system = _verdict_table(results[["verdict", "system"]], "system")
+    by_year = _verdict_table(years, "year")
+    del years
 
     worst = _worst_units(valid, params, groups, profile)
     invalid = [{"source_file": r["source_file"], "source_row": _int(r["source_row"]),
@@ -170,7 +176,11 @@ def _worst_units(valid, params: list[str], groups: list[str], profile) -> list[d
         return []
     tol = {p: profile.tolerance_of(p) for p in params}
     rows = []
-    df = valid.assign(_serial=valid["serial"].fillna(""))
+    # only the columns read here: sorting copies what it is given
+    cols = ["unit_id", "serial", "test_date", "record_key", "verdict"]
+    cols += [f"{p}_estimate" for p in params] + [f"{g}_{x}" for g in groups for x in ("estimate", "limit")]
+    df = valid[[c for c in cols if c in valid.columns]]
+    df = df.assign(_serial=df["serial"].fillna(""))
     df = df.sort_values(["unit_id", "_serial", "test_date", "record_key"], kind="mergesort")
     for (unit, serial), sub in df.groupby(["unit_id", "_serial"], sort=True):
         last = sub.iloc[-1]

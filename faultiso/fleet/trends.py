@@ -291,11 +291,15 @@ def _series(results, tolerances: dict, units: dict):
     """
     from faultiso.fleet.results import order_parameters
 
-    ok = results[(results["verdict"] != "INVALID") & results["test_date"].notna()]
+    params = order_parameters(n for n in tolerances if f"{n}_estimate" in results.columns)
+    groups = sorted(c[:-len("_certified")] for c in results.columns if c.endswith("_certified"))
+    # only the columns a series needs: filtering and sorting copy what they are given
+    needed = ["unit_id", "serial", "test_date", "record_key"]
+    needed += [f"{n}_{x}" for n in params for x in ("estimate", "lo", "hi")]
+    needed += [f"{g}_{x}" for g in groups for x in ("estimate", "lo", "hi", "limit")]
+    ok = results.loc[(results["verdict"] != "INVALID") & results["test_date"].notna(), needed]
     if ok.empty:
         return
-    params = order_parameters(n for n in tolerances if f"{n}_estimate" in ok.columns)
-    groups = sorted(c[:-len("_certified")] for c in ok.columns if c.endswith("_certified"))
     ok = ok.assign(_serial=ok["serial"].fillna(""))
     ok = ok.sort_values(["unit_id", "_serial", "test_date", "record_key"], kind="mergesort")
     unit_ids = ok["unit_id"].to_numpy(dtype=object)
