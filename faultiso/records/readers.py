@@ -885,11 +885,17 @@ def _arrow_column(arr, canonical: str):
 # Duplicates across files
 # ------------------------------------------------------------------------------------------
 
-@dataclass
-class _Seen:
-    source: str | None
-    sha256: str
-    runs: dict
+def _packed(digest: str):
+    """A hex digest as its bytes (32 for SHA-256, half the size of the text); other text as it is.
+
+    Only a digest that the bytes give back exactly is packed, so two digests are equal
+    packed if and only if they were equal as text (bytes never equal a str).
+    """
+    try:
+        raw = bytes.fromhex(digest)
+    except (TypeError, ValueError):
+        return digest
+    return raw if raw.hex() == digest else digest
 
 
 class DuplicateChecker:
@@ -905,26 +911,38 @@ class DuplicateChecker:
     * ``duplicate_run`` — a run whose samples are identical to a run of another
       identity or another run_id (pasted data).
 
-    Only digests are kept: (identity → source, sha256, run digests) and run digest → owner.
+    Only digests are kept, as bytes: per record one tuple ``(identity, source, sha256,
+    (run_id, run digest, …))`` under its identity, and under each run digest the
+    same tuple (the run's owner).  About 1 KB per record of four runs.
     """
 
     def __init__(self):
-        self._by_identity: dict[tuple, list[_Seen]] = {}
-        self._runs: dict[str, tuple] = {}
+        # identity -> one seen tuple, or a list of them when the identity recurs
+        self._by_identity: dict[tuple, object] = {}
+        # run digest -> the seen tuple of the first record holding it
+        self._runs: dict = {}
+        self._sources: dict = {}  # one string object per source file
+
+    def __repr__(self) -> str:
+        return f"<DuplicateChecker {len(self._by_identity)} identities, {len(self._runs)} run digests>"
 
     def add(self, record: Record) -> list[RecordError]:
         errs: list[RecordError] = []
         ident = record.identity
         here = record.source or "DataFrame"
         desc = f"unit_id={ident[0]!r}, serial={ident[1]!r}, test_date={ident[2]!r}"
-        for prev in self._by_identity.get(ident, []):
-            there = prev.source or "DataFrame"
-            if prev.sha256 == record.sha256:
+        sha = _packed(record.sha256)
+        runs = {rid: _packed(h) for rid, h in record.run_sha256.items()}
+        found = self._by_identity.get(ident)
+        for prev in (() if found is None else found if isinstance(found, list) else (found,)):
+            there = prev[1] or "DataFrame"
+            if prev[2] == sha:
                 errs.append(RecordError(
                     f"{here}: the record ({desc}) is an exact copy of the one in {there}. Keep one of the files.",
                     code="duplicate_record", file=record.source, column="unit_id"))
                 continue
-            collisions = [r for r in record.run_sha256 if r in prev.runs and prev.runs[r] != record.run_sha256[r]]
+            prev_runs = dict(zip(prev[3][::2], prev[3][1::2], strict=True))
+            collisions = [r for r in runs if r in prev_runs and prev_runs[r] != runs[r]]
             for rid in collisions:
                 errs.append(RecordError(
                     f"{here}: run {rid!r} of the record ({desc}) holds different samples from run {rid!r} of the same "
@@ -937,14 +955,25 @@ class DuplicateChecker:
                     "record per identity: merge the files if they hold parts of one test, or give the tests "
                     "distinct test_date or serial values.",
                     code="duplicate_identity", file=record.source, column="unit_id"))
-        self._by_identity.setdefault(ident, []).append(
-            _Seen(source=record.source, sha256=record.sha256, runs=dict(record.run_sha256)))
-        for rid, h in record.run_sha256.items():
+        source = record.source
+        if source is not None:
+            source = self._sources.setdefault(source, source)
+        seen = (ident, source, sha, tuple(x for pair in runs.items() for x in pair))
+        if found is None:
+            self._by_identity[ident] = seen
+        elif isinstance(found, list):
+            found.append(seen)
+        else:
+            self._by_identity[ident] = [found, seen]
+        for rid, h in runs.items():
             owner = self._runs.get(h)
             if owner is None:
-                self._runs[h] = (ident, rid, record.source)
-            elif owner[:2] != (ident, rid):
-                o_ident, o_rid, o_src = owner
+                self._runs[h] = seen
+                continue
+            o_ident, o_src, _, o_runs = owner
+            # the owner's first run with this digest (digests sit at the odd places)
+            o_rid = next(o_runs[i - 1] for i in range(1, len(o_runs), 2) if o_runs[i] == h)
+            if (o_ident, o_rid) != (ident, rid):
                 errs.append(RecordError(
                     f"{here}: run {rid!r} of {ident[0]} holds exactly the same samples as run {o_rid!r} of "
                     f"{o_ident[0]} (serial={o_ident[1]!r}, test_date={o_ident[2]!r}) in {o_src or 'DataFrame'}. "
