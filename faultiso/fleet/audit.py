@@ -526,7 +526,8 @@ def run_audit(inputs, out_dir, options: AuditOptions | None = None, **kwargs) ->
 
     from faultiso.fleet.summary import fleet_summary
 
-    summary = fleet_summary(results_df, trends, profile=profile, horizon_days=opts.horizon_days)
+    summary = fleet_summary(results_df, trends, profile=profile, horizon_days=opts.horizon_days,
+                            findings=_iter_column(store, "findings"))
     atomic_write_text(store.path("summary.json"), json.dumps(summary, indent=2, sort_keys=True, default=str) + "\n")
     if opts.report:
         from faultiso.fleet.report import render_audit_html
@@ -761,10 +762,28 @@ def _write_tables(store: AuditStore, rows: _RowSpill, params: list, groups: list
     return tally
 
 
+#: Columns of results.parquet that no final step reads from the table in memory: the
+#: digests, the fit's details, and the findings' text (streamed, :func:`_iter_column`).
+UNREAD_COLUMNS = frozenset({"content_sha256", "config_hash", "findings", "n_findings", "misfit", "noise_sigma_mps",
+                            "outliers", "samples", "solver_status", "warnings"})
+
+
 def _read_results(store: AuditStore):
+    """results.parquet as a DataFrame, without :data:`UNREAD_COLUMNS` (a third of its memory)."""
     import pyarrow.parquet as pq
 
-    return pq.read_table(store.path("results.parquet")).to_pandas()
+    path = store.path("results.parquet")
+    names = pq.read_schema(path).names
+    return pq.read_table(path, columns=[n for n in names if n not in UNREAD_COLUMNS]).to_pandas()
+
+
+def _iter_column(store: AuditStore, name: str):
+    """The values of one column of results.parquet, row by row, read a row group at a time."""
+    import pyarrow.parquet as pq
+
+    with pq.ParquetFile(store.path("results.parquet")) as f:
+        for i in range(f.num_row_groups):
+            yield from f.read_row_group(i, columns=[name]).column(0).to_pylist()
 
 
 def _load_events(events):

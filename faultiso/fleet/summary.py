@@ -25,6 +25,7 @@ Definitions (docs/fleet.md):
 
 from __future__ import annotations
 
+import heapq
 import json
 import math
 
@@ -63,14 +64,19 @@ def _groups(results) -> list[str]:
     return groups_of(list(results.columns))
 
 
-def fleet_summary(results, trends, *, profile, horizon_days: float) -> dict:
-    """The summary tables as a JSON-ready dict (written to summary.json and shown in audit.html)."""
+def fleet_summary(results, trends, *, profile, horizon_days: float, findings=None) -> dict:
+    """The summary tables as a JSON-ready dict (written to summary.json and shown in audit.html).
+
+    ``findings`` : iterable of str or None, optional — the ``findings`` column, row by row in
+    the order of ``results`` (the audit streams it from results.parquet, so that the table it
+    holds need not carry the findings' text); None takes ``results["findings"]``.
+    """
     n = len(results)
     counts = {v: int((results["verdict"] == v).sum()) for v in VERDICTS}
     params = _parameters(results)
     groups = _groups(results)
     # the valid records, with only the columns read below (a row filter copies what it is given)
-    wanted = ["unit_id", "serial", "test_date", "record_key", "verdict", "findings"]
+    wanted = ["unit_id", "serial", "test_date", "record_key", "verdict"]
     wanted += [f"{p}_{x}" for p in params for x in ("estimate", "status")]
     wanted += [f"{g}_{x}" for g in groups for x in ("estimate", "limit")]
     valid = results.loc[results["verdict"] != "INVALID", [c for c in wanted if c in results.columns]]
@@ -82,7 +88,10 @@ def fleet_summary(results, trends, *, profile, horizon_days: float) -> dict:
 
     named = {p: 0 for p in params}
     named_inconclusive = {p: 0 for p in params}
-    for verdict, text, statuses in zip(valid["verdict"], valid["findings"],
+    is_valid = (results["verdict"] != "INVALID").to_numpy()
+    texts = results["findings"] if findings is None else findings
+    valid_texts = (text for text, ok in zip(texts, is_valid, strict=True) if ok)
+    for verdict, text, statuses in zip(valid["verdict"], valid_texts,
                                        zip(*[valid[f"{p}_status"] for p in params], strict=True) if params
                                        else [() for _ in range(nv)], strict=True):
         cands = set()
@@ -175,36 +184,40 @@ def _worst_units(valid, params: list[str], groups: list[str], profile) -> list[d
     if valid.empty:
         return []
     tol = {p: profile.tolerance_of(p) for p in params}
-    rows = []
     # only the columns read here: sorting copies what it is given
     cols = ["unit_id", "serial", "test_date", "record_key", "verdict"]
     cols += [f"{p}_estimate" for p in params] + [f"{g}_{x}" for g in groups for x in ("estimate", "limit")]
     df = valid[[c for c in cols if c in valid.columns]]
     df = df.assign(_serial=df["serial"].fillna(""))
     df = df.sort_values(["unit_id", "_serial", "test_date", "record_key"], kind="mergesort")
-    for (unit, serial), sub in df.groupby(["unit_id", "_serial"], sort=True):
-        last = sub.iloc[-1]
-        sev, worst = 0.0, None
-        for p in params:
-            est = last.get(f"{p}_estimate")
-            if est is None or not math.isfinite(est):
-                continue
-            t = tol[p]
-            if t and abs(est) / t > sev:
-                sev, worst = abs(est) / t, p
-        for g in groups:
-            est, lim = last.get(f"{g}_estimate"), last.get(f"{g}_limit")
-            if est is None or lim is None or not (math.isfinite(est) and math.isfinite(lim)) or lim <= 0:
-                continue
-            if abs(est) / lim > sev:
-                sev, worst = abs(est) / lim, g
-        rows.append({"unit_id": unit, "serial": serial or None, "tests": len(sub),
-                     "fail": int((sub["verdict"] == "FAIL").sum()),
-                     "inconclusive": int((sub["verdict"] == "INCONCLUSIVE").sum()),
-                     "last_test": str(last["test_date"]), "last_verdict": last["verdict"],
-                     "severity": sev, "worst_quantity": worst})
-    rows.sort(key=lambda r: (-r["fail"], -r["severity"], r["unit_id"]))
-    return rows[:WORST_UNITS]
+    rows = (_unit_row(unit, serial, sub, params, groups, tol)
+            for (unit, serial), sub in df.groupby(["unit_id", "_serial"], sort=True))
+    # the first rows of the sorted list, without a row per unit held (nsmallest sorts stably)
+    return heapq.nsmallest(WORST_UNITS, rows, key=lambda r: (-r["fail"], -r["severity"], r["unit_id"]))
+
+
+def _unit_row(unit, serial, sub, params: list[str], groups: list[str], tol: dict) -> dict:
+    """One unit's worst-units row: its FAIL and INCONCLUSIVE counts, and its latest test's severity."""
+    last = sub.iloc[-1]
+    sev, worst = 0.0, None
+    for p in params:
+        est = last.get(f"{p}_estimate")
+        if est is None or not math.isfinite(est):
+            continue
+        t = tol[p]
+        if t and abs(est) / t > sev:
+            sev, worst = abs(est) / t, p
+    for g in groups:
+        est, lim = last.get(f"{g}_estimate"), last.get(f"{g}_limit")
+        if est is None or lim is None or not (math.isfinite(est) and math.isfinite(lim)) or lim <= 0:
+            continue
+        if abs(est) / lim > sev:
+            sev, worst = abs(est) / lim, g
+    return {"unit_id": unit, "serial": serial or None, "tests": len(sub),
+            "fail": int((sub["verdict"] == "FAIL").sum()),
+            "inconclusive": int((sub["verdict"] == "INCONCLUSIVE").sum()),
+            "last_test": str(last["test_date"]), "last_verdict": last["verdict"],
+            "severity": sev, "worst_quantity": worst}
 
 
 __all__ = ["fleet_summary"]

@@ -293,27 +293,32 @@ def _series(results, tolerances: dict, units: dict):
 
     params = order_parameters(n for n in tolerances if f"{n}_estimate" in results.columns)
     groups = sorted(c[:-len("_certified")] for c in results.columns if c.endswith("_certified"))
-    # only the columns a series needs: filtering and sorting copy what they are given
-    needed = ["unit_id", "serial", "test_date", "record_key"]
-    needed += [f"{n}_{x}" for n in params for x in ("estimate", "lo", "hi")]
-    needed += [f"{g}_{x}" for g in groups for x in ("estimate", "lo", "hi", "limit")]
-    ok = results.loc[(results["verdict"] != "INVALID") & results["test_date"].notna(), needed]
-    if ok.empty:
+    keep_rows = ((results["verdict"] != "INVALID") & results["test_date"].notna()).to_numpy()
+    if not keep_rows.any():
         return
-    ok = ok.assign(_serial=ok["serial"].fillna(""))
-    ok = ok.sort_values(["unit_id", "_serial", "test_date", "record_key"], kind="mergesort")
-    unit_ids = ok["unit_id"].to_numpy(dtype=object)
-    serials = ok["_serial"].to_numpy(dtype=object)
-    dates = ok["test_date"].to_numpy(dtype=object)
+    # Sort the four key columns only; every value column is then taken in that order, as an
+    # array (sorting the table would copy every column it holds).
+    keys = results.loc[keep_rows, ["unit_id", "serial", "test_date", "record_key"]].reset_index(drop=True)
+    keys = keys.assign(_serial=keys["serial"].fillna(""))
+    keys = keys.sort_values(["unit_id", "_serial", "test_date", "record_key"], kind="mergesort")
+    where = np.flatnonzero(keep_rows)[keys.index.to_numpy()]
+    unit_ids = keys["unit_id"].to_numpy(dtype=object)
+    serials = keys["_serial"].to_numpy(dtype=object)
+    dates = keys["test_date"].to_numpy(dtype=object)
+    del keys
+
+    def values(column: str) -> np.ndarray:
+        return results[column].to_numpy(dtype=float)[where]
+
     cols = {}
     for name in params:
         tol = float(tolerances[name])
         cols[name] = ("parameter", units.get(name, ""), tol,
-                      *(ok[f"{name}_{x}"].to_numpy(dtype=float) / tol for x in ("estimate", "lo", "hi")), None)
+                      *(values(f"{name}_{x}") / tol for x in ("estimate", "lo", "hi")), None)
     for g in groups:
-        cols[g] = ("group", "tol", 1.0, *(ok[f"{g}_{x}"].to_numpy(dtype=float) for x in ("estimate", "lo", "hi")),
-                   ok[f"{g}_limit"].to_numpy(dtype=float))
-    n = len(ok)
+        cols[g] = ("group", "tol", 1.0, *(values(f"{g}_{x}") for x in ("estimate", "lo", "hi")),
+                   values(f"{g}_limit"))
+    n = len(where)
     change = np.ones(n, dtype=bool)
     change[1:] = (unit_ids[1:] != unit_ids[:-1]) | (serials[1:] != serials[:-1])
     starts = np.flatnonzero(change)

@@ -200,3 +200,17 @@ def test_expand_inputs(small_fleet, tmp_path):
     shutil.copy(files[0], tmp_path / "a.csv.gz")
     again = expand_inputs([tmp_path, str(tmp_path / "*.csv.gz"), tmp_path / "a.csv.gz"])
     assert again == [str(tmp_path / "a.csv.gz")]  # the .txt is ignored and a file is read once
+
+
+def test_summary_from_the_whole_table_equals_the_streamed_one(audited):
+    """The audit holds results.parquet without its unread columns and streams the findings;
+    the summary of the whole table, findings included, is the same document."""
+    from faultiso.fleet.summary import fleet_summary
+
+    _, out = audited
+    results = pd.read_parquet(out / "results.parquet")
+    trends = pd.read_parquet(out / "trends.parquet")
+    trends = trends[trends["flagged"]].reset_index(drop=True)
+    whole = fleet_summary(results, trends, profile=load_profile("totem3000"), horizon_days=365.0)
+    text = json.dumps(whole, indent=2, sort_keys=True, default=str) + "\n"
+    assert text == (out / "summary.json").read_text()
