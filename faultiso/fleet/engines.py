@@ -102,6 +102,21 @@ class Outcome:
     message: str | None = None
 
 
+def _ready_workers(pool, timeout: float) -> list:
+    """The workers of ``pool`` whose pipe has a message or whose process has ended, each
+    once, waiting at most ``timeout`` seconds (multiprocessing.connection.wait)."""
+    from multiprocessing.connection import wait
+
+    handles = {}
+    for w in pool:
+        handles[w.conn] = w
+        handles[w.process.sentinel] = w
+    out = []
+    for h in wait(list(handles), timeout):
+        if not any(w is handles[h] for w in out):
+            out.append(handles[h])
+    return out
+
 class RecordTimeout(BaseException):
     """Raised in a task's thread when its record runs past the time limit.
 
@@ -477,8 +492,6 @@ class LocalEngine:
         out.append(FileEnd(task.file_index, at + 1))
 
     def poll(self, timeout: float) -> list:
-        from multiprocessing.connection import wait
-
         from faultiso.fleet.scan import Head
 
         out: list = []
@@ -488,17 +501,7 @@ class LocalEngine:
                    for w in self._pool if w.task is not None]
             if due:
                 timeout = max(0.0, min(timeout, min(due)))
-        handles = {}
-        for w in self._pool:
-            handles[w.conn] = w
-            handles[w.process.sentinel] = w
-        ready = wait(list(handles), timeout)
-        seen = set()
-        for h in ready:
-            w = handles[h]
-            if id(w) in seen:
-                continue
-            seen.add(id(w))
+        for w in _ready_workers(self._pool, timeout):
             dead = False
             try:
                 while w.conn.poll():
@@ -634,25 +637,13 @@ class LocalRecordEngine:
         self.restarts += 1
 
     def poll(self, timeout: float) -> list[Outcome]:
-        from multiprocessing.connection import wait
-
         out: list[Outcome] = []
         now = time.monotonic()
         if self.timeout_s:
             busy = [w.current[1] + self.timeout_s - now for w in self._pool if w.current is not None]
             if busy:
                 timeout = max(0.0, min(timeout, min(busy)))
-        handles = {}
-        for w in self._pool:
-            handles[w.conn] = w
-            handles[w.process.sentinel] = w
-        ready = wait(list(handles), timeout)
-        seen = set()
-        for h in ready:
-            w = handles[h]
-            if id(w) in seen:
-                continue
-            seen.add(id(w))
+        for w in _ready_workers(self._pool, timeout):
             dead = False
             try:
                 while w.conn.poll():
