@@ -29,7 +29,7 @@ from scipy import stats
 from faultiso.estimate.fit_quality import FitQuality, fit_quality
 from faultiso.estimate.intervals import Interval, profile_intervals
 from faultiso.estimate.isolate import RawFinding, isolate
-from faultiso.estimate.newton import frozen_quadratic, newton_polish, solve_psd
+from faultiso.estimate.newton import FrozenModel, newton_polish, solve_psd
 from faultiso.estimate.noise import NoiseEstimate, estimate_noise_rows
 from faultiso.estimate.problem import Attempt, LadderExhausted, compare_min, fit
 from faultiso.estimate.system import RobustSystem
@@ -223,7 +223,7 @@ def _robust_start(sysm: RobustSystem, y: np.ndarray, sig: np.ndarray, y_smooth: 
     return np.clip(z, lo, hi)
 
 
-def identifiable_estimate(sysm: RobustSystem, z_best: np.ndarray, projector: np.ndarray, lo, hi,
+def identifiable_estimate(sysm: RobustSystem, model: FrozenModel, projector: np.ndarray, lo, hi,
                           f_best: float, delta: float) -> tuple[np.ndarray, str]:
     """The point estimate in the identifiable parameterisation; (z, how it was obtained).
 
@@ -239,6 +239,7 @@ def identifiable_estimate(sysm: RobustSystem, z_best: np.ndarray, projector: np.
     confidence region (loss ≤ f* + Δ), so it always lies inside every reported interval;
     otherwise z* is reported.  The FAIL test and the intervals use the full model.
     """
+    z_best = model.z_star
     lam, vec = np.linalg.eigh(0.5 * (projector + projector.T))
     q = vec[:, lam <= 0.5]                     # orthonormal basis of the identifiable directions
     if q.shape[1] == sysm.n:
@@ -248,8 +249,7 @@ def identifiable_estimate(sysm: RobustSystem, z_best: np.ndarray, projector: np.
     # First the closed form with every row's class frozen at z*: w = (QᵀHQ)⁻¹Qᵀb.  Where the
     # classes at z = Qw are those at z*, the restricted loss's gradient Qᵀ∇f(z) = 2(QᵀHQw − Qᵀb)
     # is zero there: z is the restricted optimum (it is convex), and no iteration is needed.
-    r_best = sysm.residual(z_best)
-    h, b = frozen_quadratic(sysm, r_best)
+    r_best, h, b = model.r_star, model.h, model.q
     w = solve_psd(q.T @ h @ q, q.T @ b)
     z = q @ w
     r = sysm.residual(z)
@@ -299,7 +299,10 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
         trail += best.trail
         lo_t, hi_t = np.maximum(lo, -1.0), np.minimum(hi, 1.0)
         f_best = best.objective
-        z_est, est_basis = identifiable_estimate(sysm, best.z, analysis.projector, lo, hi, f_best, delta)
+        # The loss's frozen-class quadratic at the best fit, shared by the estimate, the
+        # intervals and the isolation.
+        at_best = FrozenModel(sysm, best.z)
+        z_est, est_basis = identifiable_estimate(sysm, at_best, analysis.projector, lo, hi, f_best, delta)
         # The FAIL test, certified by bounds: f_tol − f* > Δ?
         test = compare_min(sysm, lo_t, hi_t, f_best + delta, start=best.z, route=settings.route)
         trail += test.trail
@@ -315,7 +318,7 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
                 c[params.index(m)] = w
             cs.append(c)
         ivs = profile_intervals(sysm, np.array(cs).reshape(len(cs), n), f_best, delta, lo, hi, start=best.z,
-                                route=settings.route) if cs else []
+                                route=settings.route, model=at_best) if cs else []
         for iv in ivs:
             trail += iv.trail
         intervals: dict[int, Interval] = dict(zip(shown, ivs[:len(shown)], strict=True))
@@ -334,12 +337,12 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
             groups_idx = [tuple(params.index(m) for m in g.members) for g in analysis.groups]
             found, selected, trails = isolate(sysm, lo, hi, f_best, delta, observable, groups_idx,
                                               start=best.z, base_start=test.z, l1_weight=settings.l1_weight,
-                                              route=settings.route)
+                                              route=settings.route, model=at_best)
             findings = tuple(found)
             for t in trails:
                 trail += t
 
-        r = sysm.residual(best.z)
+        r = at_best.r_star
         # Run-channels whose σ is not white noise measured in them — set by the output step,
         # or by the profile's floor on a near noise-free output — are exempt from the
         # whiteness check: their residual is dominated by correlated terms (quantisation,

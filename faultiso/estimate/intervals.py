@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from faultiso.estimate.newton import frozen_quadratic, newton_polish, solve_psd
+from faultiso.estimate.newton import FrozenModel, frozen_quadratic, newton_polish, solve_psd
 from faultiso.estimate.problem import Attempt, LadderExhausted, Solution, extreme, step_forced
 from faultiso.estimate.system import RobustSystem, huber, huber_slope
 
@@ -172,7 +172,7 @@ def _class_endpoint(sys: RobustSystem, cc: np.ndarray, f_max: float, r_start: np
 
 
 def certified_intervals(sys: RobustSystem, cs: np.ndarray, z_best: np.ndarray, f_best: float, delta: float,
-                        lo, hi) -> list:
+                        lo, hi, model: FrozenModel | None = None) -> list:
     """Intervals of every row cᵀz of ``cs`` at once, from the local quadratic model; None
     for those it cannot certify.
 
@@ -194,12 +194,15 @@ def certified_intervals(sys: RobustSystem, cs: np.ndarray, z_best: np.ndarray, f
     out: list = [None] * k
     if delta <= 0 or step_forced("newton"):
         return out
-    r_best = sys.residual(z_best)
+    # The best fit's residual and frozen-class quadratic: the caller's, when it has them.
+    if model is None or not np.array_equal(model.z_star, z_best):
+        model = FrozenModel(sys, z_best)
+    r_best = model.r_star
     grad = -(sys.a.T @ huber_slope(r_best, sys.m))
     gscale = 1.0 + float(np.max(sys.abs_a_t @ np.minimum(np.abs(r_best), sys.m), initial=0.0))
     if np.max(np.abs(grad), initial=0.0) > 1e-8 * gscale:
         return out
-    g_i, _ = frozen_quadratic(sys, r_best)
+    g_i = model.h
     g_pinv = np.linalg.pinv(g_i, rcond=1e-12, hermitian=True)
     u = cs @ g_pinv                                               # rows G_I⁺c
     q = np.einsum("ij,ij->i", u, cs)
@@ -312,13 +315,13 @@ def dual_endpoint(sys: RobustSystem, c, sense: float, f_max: float, lo, hi, z_st
 
 
 def interval(sys: RobustSystem, c: np.ndarray, f_best: float, delta: float, lo, hi,
-             start: np.ndarray | None = None, route: str = "gram") -> Interval:
+             start: np.ndarray | None = None, route: str = "gram", model_first: bool = True) -> Interval:
     """Profile interval of cᵀz at loss level f_best + delta, within [lo, hi].
 
     The exact ellipsoid route (:func:`ellipsoid_interval`) when it applies, else the two
     extreme programs, each certified by its numpy check and dual bound.
     """
-    if route == "gram" and start is not None:
+    if route == "gram" and start is not None and model_first:
         quick = ellipsoid_interval(sys, c, start, f_best, delta, lo, hi)
         if quick is not None:
             return quick
@@ -357,10 +360,13 @@ def interval(sys: RobustSystem, c: np.ndarray, f_best: float, delta: float, lo, 
 
 
 def profile_intervals(sys: RobustSystem, cs, f_best: float, delta: float, lo, hi, start: np.ndarray,
-                      route: str = "gram") -> list[Interval]:
+                      route: str = "gram", model: FrozenModel | None = None) -> list[Interval]:
     """:func:`interval` of every row of ``cs``: all together by :func:`certified_intervals`
     on the fast route, and one by one for those it leaves."""
     cs = np.atleast_2d(np.asarray(cs, dtype=float))
-    quick = certified_intervals(sys, cs, start, f_best, delta, lo, hi) if route == "gram" else [None] * len(cs)
-    return [iv if iv is not None else interval(sys, c, f_best, delta, lo, hi, start=start, route=route)
+    quick = (certified_intervals(sys, cs, start, f_best, delta, lo, hi, model=model) if route == "gram"
+             else [None] * len(cs))
+    # Those it left go straight to the extreme programs: the model route has been tried.
+    return [iv if iv is not None else interval(sys, c, f_best, delta, lo, hi, start=start, route=route,
+                                               model_first=False)
             for c, iv in zip(cs, quick, strict=True)]

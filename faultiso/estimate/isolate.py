@@ -119,7 +119,8 @@ def dual_bound(sys: RobustSystem, z: np.ndarray):
 
 
 def isolate(sys: RobustSystem, lo, hi, f_best: float, delta: float, observable, groups,
-            start=None, base_start=None, l1_weight: float = 4.0, route: str = "gram", max_findings: int = 4):
+            start=None, base_start=None, l1_weight: float = 4.0, route: str = "gram", max_findings: int = 4,
+            model: FrozenModel | None = None):
     """Greedy isolation; returns (findings, l1_selected, trails).
 
     Parameters
@@ -133,8 +134,12 @@ def isolate(sys: RobustSystem, lo, hi, f_best: float, delta: float, observable, 
     start : ndarray — the best fit within bounds [tol units]
     base_start : ndarray or None — a point near the best fit within tolerance (the FAIL
         test's), where the exact solve of the first base problem starts
+    model : FrozenModel or None — the loss's frozen-class quadratic at ``start``, when the
+        caller has it
     """
-    model = FrozenModel(sys, start) if start is not None else FrozenModel(sys, np.clip(np.zeros(sys.n), lo, hi))
+    centre = np.clip(np.zeros(sys.n), lo, hi) if start is None else np.asarray(start, dtype=float)
+    if model is None or not np.array_equal(model.z_star, centre):
+        model = FrozenModel(sys, centre)
     selected, l1_attempt = l1_selection(sys, lo, hi, l1_weight, model)
     order = list(selected) + [j for j in observable if j not in selected]
     order = [j for j in order if j in set(observable)]

@@ -385,7 +385,8 @@ class FrozenModel:
 
     def __init__(self, sys: RobustSystem, z_star: np.ndarray):
         self.z_star = np.asarray(z_star, dtype=float)
-        self.h, self.q = frozen_quadratic(sys, sys.residual(self.z_star))
+        self.r_star = sys.residual(self.z_star)
+        self.h, self.q = frozen_quadratic(sys, self.r_star)
 
     def argmin(self, lo, hi) -> np.ndarray:
         return box_qp(self.h, self.q, lo, hi, np.clip(self.z_star, lo, hi))
