@@ -72,8 +72,10 @@ def guarded(json_flag: str | None = None) -> Callable:
             json_output = getattr(fmt, "value", fmt) == "json"
             try:
                 return fn(*args, **kwargs)
-            except (typer.Exit, typer.Abort, SystemExit, click.exceptions.ClickException):
-                # Usage errors (exit 2) and deliberate exits belong to Click.
+            except (typer.Exit, typer.Abort, SystemExit, click.exceptions.ClickException, typer.TyperException):
+                # Usage errors (exit 2) and deliberate exits belong to Click.  Typer ≥ 0.2x
+                # carries its own copy of Click, whose exceptions (typer.BadParameter …) do not
+                # derive from click's: both are named, or a usage error read as a bug (exit 70).
                 raise
             except FaultisoError as err:
                 error_exit(err, json_output=json_output)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import typer
 
 from faultiso.cli._common import guarded
@@ -129,8 +131,15 @@ def bench_page(
     def load(path):
         if path == "-":
             return None
-        with _open_json(path, "r") as fh:
-            return json.load(fh)
+        if not os.path.isfile(path):
+            raise typer.BadParameter(f"{path}: no such results file; give the --json output of the benchmark, "
+                                     "or '-' for none")
+        try:
+            with _open_json(path, "r") as fh:
+                return json.load(fh)
+        except (OSError, ValueError, EOFError) as exc:
+            raise typer.BadParameter(f"{path}: not a readable JSON result ({exc}); regenerate it with the "
+                                     "benchmark's --json option") from None
 
     text = render_page(load(accuracy_json), load(speed_json), calibration,
                        audit_raw=load(audit_json) if audit_json else None)
@@ -162,6 +171,10 @@ def bench_audit(
 
     from faultiso.fleet import bench
 
+    if json_out and not Path(json_out).resolve().parent.is_dir():
+        # Checked before the audits run, so that a long measurement is not lost at the end.
+        raise typer.BadParameter(f"the directory of --json {json_out} does not exist; create it first",
+                                 param_hint="--json")
     if not list(Path(input_dir).glob("bench_audit_*.csv.gz")):
         info = bench.make_input(input_dir, count, seed=seed)
         typer.echo(f"made {info['records']} records in {info['files']} files from {info['origin']} "
