@@ -50,13 +50,13 @@ def test_import_is_light():
     code = (
         "import json, sys; import faultiso; "
         "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] in "
-        "('cvxpy', 'pandas', 'clarabel', 'scipy', 'matplotlib', 'pyarrow'))))"
+        "('cvxpy', 'pandas', 'clarabel', 'scipy', 'matplotlib', 'pyarrow', 'numba'))))"
     )
     out = _run([sys.executable, "-c", code])
     assert out.returncode == 0, out.stderr
     heavy = json.loads(out.stdout)
-    assert not [m for m in heavy if m.split(".")[0] in ("cvxpy", "pandas")], (
-        f"`import faultiso` must not import cvxpy or pandas; it imported {heavy}"
+    assert not [m for m in heavy if m.split(".")[0] in ("cvxpy", "pandas", "numba")], (
+        f"`import faultiso` must not import cvxpy, pandas or numba; it imported {heavy}"
     )
 
 

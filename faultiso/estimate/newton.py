@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
+from faultiso.estimate.kernels import box_qp_kernel, ray_min_kernel
 from faultiso.estimate.system import RobustSystem, huber, huber_slope
 
 #: KKT violation below which a point is accepted as the exact minimum [relative].
@@ -47,6 +48,15 @@ def solve_psd(h: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     return np.linalg.lstsq(h, rhs, rcond=1e-12)[0]
 
 
+def _f64(x, n: int | None = None) -> np.ndarray:
+    """x as a C-contiguous float64 array (of n elements when given), copied only if needed."""
+    if not (isinstance(x, np.ndarray) and x.dtype == np.float64 and x.flags.c_contiguous):
+        x = np.ascontiguousarray(x, dtype=float)
+    if n is not None and x.shape != (n,):
+        x = np.ascontiguousarray(np.broadcast_to(x, (n,)))
+    return x
+
+
 def box_qp(h: np.ndarray, b: np.ndarray, lo, hi, z0, max_iter: int | None = None, warm: bool = False) -> np.ndarray:
     """Minimise zᵀHz − 2bᵀz over lo ≤ z ≤ hi, for symmetric positive semidefinite H.
 
@@ -64,95 +74,13 @@ def box_qp(h: np.ndarray, b: np.ndarray, lo, hi, z0, max_iter: int | None = None
     with the clipped coordinates as the first working set: from there a fit with a few
     active bounds takes one or two solves.  With ``warm``, ``z0`` and the bounds it sits on
     are the start (the Newton iteration's previous working set, usually the final one).
+    The iteration runs compiled (:func:`faultiso.estimate.kernels.box_qp_kernel`); where a
+    free block is not positive definite its step is the least-norm one.
     """
-    b = np.asarray(b, dtype=float)
-    lo = np.asarray(lo, dtype=float)
-    hi = np.asarray(hi, dtype=float)
+    b = _f64(b)
     n = b.size
-    z = np.minimum(np.maximum(np.asarray(z0, dtype=float), lo), hi)
-    # A coordinate with a zero diagonal has a zero row and column (H is PSD): the objective
-    # is linear in it, −2bᵢzᵢ, so it goes to the bound that b's sign picks (or stays).
-    diag = h.diagonal()
-    dead = diag <= 0.0
-    if dead.any():
-        for i in np.flatnonzero(dead):     # usually one column (an unobservable parameter)
-            if b[i] != 0.0:
-                z[i] = hi[i] if b[i] > 0 else lo[i]
-    pinned = (lo >= hi) | dead
-    live = ~pinned
-    if live.any() and not warm:
-        # The unconstrained minimiser over the live coordinates, clipped: a better start
-        # when its objective is lower.
-        zu = z.copy()
-        rhs = b[live] - h[live][:, pinned] @ z[pinned]
-        zu[live] = solve_psd(h[live][:, live], rhs)
-        zu = np.minimum(np.maximum(zu, lo), hi)
-        if zu @ (h @ zu) - 2.0 * (b @ zu) < z @ (h @ z) - 2.0 * (b @ z):
-            z = zu
-    fixed = pinned | (z <= lo) | (z >= hi)
-    tol = 1e-12 * (float(np.abs(diag).max(initial=0.0)) * (1.0 + float(np.abs(z).max(initial=0.0)))
-                   + float(np.abs(b).max(initial=0.0)) + 1e-300)
-    stationary = False
-    released = -1
-    d = np.zeros(n)
-    for _ in range(max_iter or 6 * n + 20):
-        g = h @ z - b                      # half the gradient
-        ray = False
-        if not stationary:
-            free = ~fixed
-            d[:] = 0.0
-            if free.any():
-                hff = h[free][:, free]
-                gf = g[free]
-                _, d_f, info = _dposv(hff, -gf)
-                if info != 0:
-                    # Not positive definite: the least-norm step, and the part of −g the
-                    # free block cannot reach (its null space), if any, to follow to a bound.
-                    d_f = np.linalg.lstsq(hff, -gf, rcond=1e-12)[0]
-                    miss = gf + hff @ d_f
-                    # A null-space component: a relative residual far above what rounding
-                    # leaves in an ill-conditioned but regular block (ε·cond ≈ 1e-9 at 1e7).
-                    if miss @ miss > 1e-12 * (gf @ gf) + 1e-300 and float(gf @ miss) > 0.0:
-                        d_f, ray = -miss, True
-                d[free] = d_f
-                stationary = not ray and float(np.abs(d_f).max()) <= 1e-14 * (1.0 + float(np.abs(z).max()))
-            else:
-                stationary = True
-        if stationary:
-            # Multipliers of the bounds in the working set must be ≥ 0.
-            mult = np.where(z <= lo, g, -g)
-            mult[~fixed | pinned] = np.inf
-            j = int(np.argmin(mult))
-            if mult[j] >= -tol:
-                return z
-            fixed[j] = False
-            stationary = False
-            released = j
-            continue
-        # Ratio test: the step length at which each moving coordinate meets its bound.
-        t_b = np.divide(np.where(d > 0, hi - z, lo - z), d, out=np.full(n, np.inf), where=d != 0)
-        j = int(np.argmin(t_b))
-        t_max = float(t_b[j])
-        if j == released and t_max <= 1e-12:
-            # Rounding in an ill-conditioned block made the step push the coordinate just
-            # released back out through its bound (in exact arithmetic it points inward, its
-            # multiplier being negative): minimise along that coordinate alone instead, which
-            # lowers the objective by gⱼ²/hⱼⱼ, and go on.
-            z[j] = min(max(z[j] - g[j] / h[j, j], lo[j]), hi[j])
-            fixed[j] = bool(z[j] <= lo[j] or z[j] >= hi[j])
-            released = -1
-            continue
-        released = -1
-        if ray and not np.isfinite(t_max):
-            return z                        # unbounded below: impossible in a finite box
-        alpha = t_max if ray else min(1.0, t_max)
-        z = np.minimum(np.maximum(z + alpha * d, lo), hi)
-        if alpha >= t_max:
-            z[j] = hi[j] if d[j] > 0 else lo[j]
-            fixed[j] = True
-        else:
-            stationary = True               # a full Newton step: stationary on this working set
-    return z
+    return box_qp_kernel(_f64(h), b, _f64(lo, n), _f64(hi, n), _f64(z0, n),
+                         int(max_iter or 6 * n + 20), bool(warm))
 
 
 # ----------------------------------------------------------------------------------------
@@ -167,51 +95,21 @@ def ray_min(m: float, r: np.ndarray, d: np.ndarray, lin: float, t_max: float) ->
     slope of 2 Σ dᵢ² over the rows inside ±M.  The kinks in (0, t_max) are sorted; the
     slope of each piece follows from the rows that enter or leave the inlier band
     there, and φ' is integrated piece by piece to its zero.  O(m) work plus a sort of
-    the kinks.  Returns 0 when φ'(0) ≥ 0 (no descent).
+    the kinks, compiled (:func:`faultiso.estimate.kernels.ray_min_kernel`); above
+    ``SORT_KINKS_MAX`` kinks the root is bracketed instead.  Returns 0 when φ'(0) ≥ 0
+    (no descent).
     """
-    dphi0 = float(-(huber_slope(r, m) @ d) - lin)
-    if not dphi0 < 0:
-        return 0.0
-    if float(-(huber_slope(r - t_max * d, m) @ d) - lin) <= 0.0:
-        return float(t_max)                 # still descending at the end (a full Newton step)
+    r = _f64(r)
+    d = _f64(d)
+    t, status = ray_min_kernel(float(m), r, d, float(lin), float(t_max), SORT_KINKS_MAX)
+    if status == 0:
+        return float(t)
     with np.errstate(divide="ignore", invalid="ignore"):
         t_plus = (r - m) / d
         t_minus = (r + m) / d
-    ok_p = (t_plus > 0) & (t_plus < t_max)
-    ok_m = (t_minus > 0) & (t_minus < t_max)
-    crossing = ok_p | ok_m
-    if np.count_nonzero(crossing) > SORT_KINKS_MAX:
-        return _ray_root_bracketed(m, r, d, lin, t_max, dphi0, np.concatenate([t_plus[ok_p], t_minus[ok_m]]))
-    first = np.where(ok_p & ok_m, np.minimum(t_plus, t_minus), np.where(ok_p, t_plus, t_minus))
-    t_first = float(np.min(first[crossing], initial=t_max))
-    tau = 0.5 * t_first
-    inside0 = np.abs(r - tau * d) <= m
-    d2 = 2.0 * d * d
-    kappa0 = float(d2[inside0].sum())
-    if not crossing.any():
-        kinks = np.zeros(0)
-        deltas = np.zeros(0)
-    else:
-        idx = np.flatnonzero(crossing)
-        sign0 = np.where(inside0[idx], -1.0, 1.0) * d2[idx]      # first crossing: leave or enter
-        t1 = first[idx]
-        both = ok_p[idx] & ok_m[idx]
-        t2 = np.maximum(t_plus[idx], t_minus[idx])[both]
-        kinks = np.concatenate([t1, t2])
-        deltas = np.concatenate([sign0, -sign0[both]])
-        order = np.argsort(kinks, kind="stable")
-        kinks, deltas = kinks[order], deltas[order]
-    edges = np.concatenate([[0.0], kinks, [t_max]])
-    slopes = kappa0 + np.concatenate([[0.0], np.cumsum(deltas)])
-    slopes = np.maximum(slopes, 0.0)                               # rounding of the running sum
-    at_edges = dphi0 + np.concatenate([[0.0], np.cumsum(slopes * np.diff(edges))])
-    hit = np.flatnonzero(at_edges[1:] >= 0.0)
-    if hit.size == 0:
-        return float(t_max)
-    k = int(hit[0])
-    if slopes[k] <= 0.0:
-        return float(edges[k])
-    return float(min(edges[k] - at_edges[k] / slopes[k], edges[k + 1]))
+    kinks = np.concatenate([t_plus[(t_plus > 0) & (t_plus < t_max)], t_minus[(t_minus > 0) & (t_minus < t_max)]])
+    dphi0 = float(-(huber_slope(r, m) @ d) - lin)
+    return _ray_root_bracketed(m, r, d, lin, t_max, dphi0, kinks)
 
 
 #: Above this many kinks on a ray, :func:`ray_min` brackets the root instead of sorting them.

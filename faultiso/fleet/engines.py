@@ -265,7 +265,7 @@ class SerialEngine:
     def start(self, paths: list[str]) -> None:
         from faultiso.verdict.diagnosis import Diagnoser
 
-        self._diagnoser = Diagnoser(self.profile)
+        self._diagnoser = Diagnoser(self.profile).warm_up()
         self._items = _scan_all(paths, self.spec)
 
     def decide(self, task_id: tuple, diagnose: bool) -> None:
@@ -330,7 +330,7 @@ def _local_worker_main(conn) -> None:
         from faultiso.verdict.diagnosis import Diagnoser
 
         _quiet_record_warnings()
-        diagnoser = Diagnoser(profile)
+        diagnoser = Diagnoser(profile).warm_up()  # compiled before "ready": not under the time limit
         conn.send(("ready", os.getpid()))
         while True:
             msg = conn.recv()
@@ -710,7 +710,7 @@ def _dask_task(profile, record_pickle: bytes, timeout_s):
         if diagnoser is None:
             from faultiso.verdict.diagnosis import Diagnoser
 
-            diagnoser = Diagnoser(profile)
+            diagnoser = Diagnoser(profile).warm_up()  # outside the watchdog's time limit
             _DASK_DIAGNOSERS[profile.sha256] = diagnoser
     return (__version__, *diagnose_with_watchdog(diagnoser, record, timeout_s))
 

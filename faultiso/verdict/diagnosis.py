@@ -484,6 +484,20 @@ class Diagnoser:
     def __repr__(self) -> str:
         return f"<Diagnoser profile={self.profile.name} route={self.route}>"
 
+    def warm_up(self) -> Diagnoser:
+        """Import the engine and compile its numba kernels now; returns the Diagnoser.
+
+        The first diagnosis in a process otherwise pays for both: the kernels' compilation
+        once after an install (a few seconds; numba caches it on disk), loading them and
+        the solvers in every later process (~0.3 s).  Audit workers call this before
+        they take a record, so that a per-record time limit measures the diagnosis.
+        """
+        import faultiso.estimate.engine  # noqa: F401 - the engine and its solvers
+        from faultiso.estimate.kernels import compile_kernels
+
+        compile_kernels()
+        return self
+
     def _settings(self) -> EngineSettings:
         p = self.profile
         floors = {ch: p.noise_floor_mps for ch in VELOCITY}

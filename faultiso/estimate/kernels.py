@@ -1,0 +1,436 @@
+"""Compiled inner loops of the exact Newton iteration (numba).
+
+Why compiled: the box-constrained step (:func:`box_qp_kernel`) and the exact line
+search (:func:`ray_min_kernel`) work on n ≤ a few tens of parameters and a few hundred
+rows, so in numpy their cost is the interpreter's: ~25 array calls of ~1 µs per
+active-set iteration.  Measured on the 680-row benchmark record (2-core Xeon, numpy
+2.4): the nine box QPs of one diagnosis took 0.9 ms in numpy and 40 µs compiled; the
+same algorithm, the same answers (tests/estimate/test_newton.py checks them against
+scipy's BVLS and a dense scan of the ray).  numba is already a dependency of
+python-ins, the reference integrator.
+
+The kernels are plain loops over scalars (no numpy calls that need LAPACK), which keeps
+numba's one-time compilation short, and they are cached on disk (``cache=True``): the
+first diagnosis after an install compiles them (a few seconds, once), later processes
+load them.  Where no cache directory is writable they are compiled once per process.
+
+The functions here take contiguous float64 arrays; the typed entry points, with their
+documentation, are :func:`faultiso.estimate.newton.box_qp` and
+:func:`faultiso.estimate.newton.ray_min`.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+def _jit(fn):
+    try:
+        return numba.njit(cache=True, nogil=True)(fn)
+    except RuntimeError:  # numba finds no writable cache location: compile in each process
+        return numba.njit(nogil=True)(fn)
+
+
+# ----------------------------------------------------------------------------------------
+# Small symmetric positive semidefinite solves
+# ----------------------------------------------------------------------------------------
+
+@_jit
+def _cholesky_solve(a, rhs, x):
+    """x = a⁻¹ rhs by Cholesky (a symmetric); False when a is not positive definite.
+
+    The same test as LAPACK's dpotrf: a pivot that is not > 0 stops the factorisation.
+    """
+    k = rhs.size
+    low = np.zeros((k, k))
+    for j in range(k):
+        s = a[j, j]
+        for p in range(j):
+            s -= low[j, p] * low[j, p]
+        if not s > 0.0:
+            return False
+        ljj = np.sqrt(s)
+        low[j, j] = ljj
+        for i in range(j + 1, k):
+            t = a[i, j]
+            for p in range(j):
+                t -= low[i, p] * low[j, p]
+            low[i, j] = t / ljj
+    for i in range(k):
+        t = rhs[i]
+        for p in range(i):
+            t -= low[i, p] * x[p]
+        x[i] = t / low[i, i]
+    for i in range(k - 1, -1, -1):
+        t = x[i]
+        for p in range(i + 1, k):
+            t -= low[p, i] * x[p]
+        x[i] = t / low[i, i]
+    for i in range(k):
+        if not np.isfinite(x[i]):
+            return False
+    return True
+
+
+@_jit
+def _least_norm_solve(a, rhs, x, rcond):
+    """x = a⁺ rhs, the least-norm least-squares solution, for symmetric a.
+
+    Cyclic Jacobi rotations (Golub & Van Loan, *Matrix Computations*, 4th ed., §8.5)
+    diagonalise a = V Λ Vᵀ; eigenvalues with |λ| ≤ rcond · max |λ| count as zero, as in
+    numpy.linalg.lstsq's rcond (for a symmetric matrix the singular values are |λ|).
+    O(k³) per sweep, a few sweeps: k is at most the number of parameters.
+    """
+    k = rhs.size
+    w = a.copy()
+    v = np.eye(k)
+    for _ in range(100):
+        off = 0.0
+        total = 0.0
+        for p in range(k):
+            for q in range(k):
+                total += w[p, q] * w[p, q]
+                if q != p:
+                    off += w[p, q] * w[p, q]
+        if off <= 1e-30 * total or total == 0.0:
+            break
+        for p in range(k):
+            for q in range(p + 1, k):
+                if w[p, q] == 0.0:
+                    continue
+                theta = (w[q, q] - w[p, p]) / (2.0 * w[p, q])
+                t = (1.0 if theta >= 0.0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                s = t * c
+                for r in range(k):
+                    wrp = w[r, p]
+                    wrq = w[r, q]
+                    w[r, p] = c * wrp - s * wrq
+                    w[r, q] = s * wrp + c * wrq
+                for r in range(k):
+                    wpr = w[p, r]
+                    wqr = w[q, r]
+                    w[p, r] = c * wpr - s * wqr
+                    w[q, r] = s * wpr + c * wqr
+                for r in range(k):
+                    vrp = v[r, p]
+                    vrq = v[r, q]
+                    v[r, p] = c * vrp - s * vrq
+                    v[r, q] = s * vrp + c * vrq
+    lam_max = 0.0
+    for i in range(k):
+        lam_max = max(lam_max, abs(w[i, i]))
+    cut = rcond * lam_max
+    coef = np.zeros(k)
+    for i in range(k):
+        if abs(w[i, i]) > cut:
+            t = 0.0
+            for r in range(k):
+                t += v[r, i] * rhs[r]
+            coef[i] = t / w[i, i]
+    for r in range(k):
+        t = 0.0
+        for i in range(k):
+            t += v[r, i] * coef[i]
+        x[r] = t
+
+
+@_jit
+def _solve_block(h, idx, k, rhs, x):
+    """Solve h[idx, idx] x = rhs for the first k indices: Cholesky, else least norm.
+
+    Returns True when the block was positive definite (Cholesky succeeded).
+    """
+    block = np.empty((k, k))
+    for p in range(k):
+        for q in range(k):
+            block[p, q] = h[idx[p], idx[q]]
+    if _cholesky_solve(block, rhs, x):
+        return True
+    _least_norm_solve(block, rhs, x, 1e-12)
+    return False
+
+
+# ----------------------------------------------------------------------------------------
+# The box-constrained quadratic program
+# ----------------------------------------------------------------------------------------
+
+@_jit
+def _objective(h, b, z):
+    n = b.size
+    f = 0.0
+    for i in range(n):
+        t = 0.0
+        for p in range(n):
+            t += h[i, p] * z[p]
+        f += z[i] * t - 2.0 * b[i] * z[i]
+    return f
+
+
+@_jit
+def box_qp_kernel(h, b, lo, hi, z0, max_iter, warm):
+    """The primal active-set method of :func:`faultiso.estimate.newton.box_qp`, compiled."""
+    n = b.size
+    z = np.empty(n)
+    for i in range(n):
+        z[i] = min(max(z0[i], lo[i]), hi[i])
+    pinned = np.zeros(n, np.bool_)
+    dmax = 0.0
+    for i in range(n):
+        dmax = max(dmax, abs(h[i, i]))
+        if h[i, i] <= 0.0:
+            # A zero diagonal means a zero row and column (H is PSD): the objective is
+            # linear in this coordinate, −2bᵢzᵢ, so it goes to the bound b's sign picks.
+            pinned[i] = True
+            if b[i] != 0.0:
+                z[i] = hi[i] if b[i] > 0.0 else lo[i]
+        if lo[i] >= hi[i]:
+            pinned[i] = True
+    idx = np.empty(n, np.int64)
+    rhs = np.empty(n)
+    sol = np.empty(n)
+    if not warm:
+        # The unconstrained minimiser over the live coordinates, clipped: a better start
+        # when its objective is lower.
+        k = 0
+        for i in range(n):
+            if not pinned[i]:
+                idx[k] = i
+                k += 1
+        if k > 0:
+            for p in range(k):
+                t = b[idx[p]]
+                for i in range(n):
+                    if pinned[i]:
+                        t -= h[idx[p], i] * z[i]
+                rhs[p] = t
+            _solve_block(h, idx, k, rhs[:k], sol[:k])
+            zu = z.copy()
+            for p in range(k):
+                i = idx[p]
+                zu[i] = min(max(sol[p], lo[i]), hi[i])
+            if _objective(h, b, zu) < _objective(h, b, z):
+                z = zu
+    fixed = np.empty(n, np.bool_)
+    zmax = 0.0
+    bmax = 0.0
+    for i in range(n):
+        fixed[i] = pinned[i] or z[i] <= lo[i] or z[i] >= hi[i]
+        zmax = max(zmax, abs(z[i]))
+        bmax = max(bmax, abs(b[i]))
+    tol = 1e-12 * (dmax * (1.0 + zmax) + bmax + 1e-300)
+    g = np.empty(n)
+    d = np.zeros(n)
+    stationary = False
+    ray = False
+    released = -1
+    k = 0
+    for _ in range(max_iter):
+        for i in range(n):                  # half the gradient, Hz − b
+            t = -b[i]
+            for p in range(n):
+                t += h[i, p] * z[p]
+            g[i] = t
+        ray = False
+        if not stationary:
+            k = 0
+            for i in range(n):
+                if not fixed[i]:
+                    idx[k] = i
+                    k += 1
+            for i in range(n):
+                d[i] = 0.0
+            if k > 0:
+                for p in range(k):
+                    rhs[p] = -g[idx[p]]
+                regular = _solve_block(h, idx, k, rhs[:k], sol[:k])
+                if not regular:
+                    # The least-norm step, and the part of −g the free block cannot reach
+                    # (its null space), if any, to follow to a bound.
+                    miss2 = 0.0
+                    g2 = 0.0
+                    gm = 0.0
+                    miss = np.empty(k)
+                    for p in range(k):
+                        t = -rhs[p]
+                        for q in range(k):
+                            t += h[idx[p], idx[q]] * sol[q]
+                        miss[p] = t
+                        miss2 += t * t
+                        g2 += rhs[p] * rhs[p]
+                        gm -= rhs[p] * t
+                    # A null-space component: a relative residual far above what rounding
+                    # leaves in an ill-conditioned but regular block (ε·cond ≈ 1e-9 at 1e7).
+                    if miss2 > 1e-12 * g2 + 1e-300 and gm > 0.0:
+                        for p in range(k):
+                            sol[p] = -miss[p]
+                        ray = True
+                dmx = 0.0
+                zmx = 0.0
+                for p in range(k):
+                    d[idx[p]] = sol[p]
+                    dmx = max(dmx, abs(sol[p]))
+                for i in range(n):
+                    zmx = max(zmx, abs(z[i]))
+                stationary = (not ray) and dmx <= 1e-14 * (1.0 + zmx)
+            else:
+                stationary = True
+        if stationary:
+            # Multipliers of the bounds in the working set must be ≥ 0.
+            j = -1
+            worst = np.inf
+            for i in range(n):
+                if fixed[i] and not pinned[i]:
+                    mult = g[i] if z[i] <= lo[i] else -g[i]
+                    if mult < worst:
+                        worst = mult
+                        j = i
+            if j < 0 or worst >= -tol:
+                return z
+            fixed[j] = False
+            stationary = False
+            released = j
+            continue
+        # Ratio test: the step length at which each moving coordinate meets its bound.
+        j = -1
+        t_max = np.inf
+        for i in range(n):
+            if d[i] > 0.0:
+                t = (hi[i] - z[i]) / d[i]
+            elif d[i] < 0.0:
+                t = (lo[i] - z[i]) / d[i]
+            else:
+                continue
+            if t < t_max:
+                t_max = t
+                j = i
+        if j == released and t_max <= 1e-12:
+            # Rounding in an ill-conditioned block made the step push the coordinate just
+            # released back out through its bound (in exact arithmetic it points inward, its
+            # multiplier being negative): minimise along that coordinate alone instead.
+            z[j] = min(max(z[j] - g[j] / h[j, j], lo[j]), hi[j])
+            fixed[j] = z[j] <= lo[j] or z[j] >= hi[j]
+            released = -1
+            continue
+        released = -1
+        if ray and j < 0:
+            return z                        # unbounded below: impossible in a finite box
+        alpha = t_max if ray else min(1.0, t_max)
+        for i in range(n):
+            z[i] = min(max(z[i] + alpha * d[i], lo[i]), hi[i])
+        if alpha >= t_max:
+            z[j] = hi[j] if d[j] > 0.0 else lo[j]
+            fixed[j] = True
+        else:
+            stationary = True               # a full Newton step: stationary on this working set
+    return z
+
+
+# ----------------------------------------------------------------------------------------
+# The exact line search along a ray
+# ----------------------------------------------------------------------------------------
+
+@_jit
+def _dphi(m, r, d, lin, t):
+    """φ'(t) = −Σ ψ_M(rᵢ − t dᵢ) dᵢ − lin, with ψ_M(u) = 2 clip(u, −M, M)."""
+    s = 0.0
+    for i in range(r.size):
+        u = r[i] - t * d[i]
+        if u > m:
+            u = m
+        elif u < -m:
+            u = -m
+        s += 2.0 * u * d[i]
+    return -s - lin
+
+
+@_jit
+def ray_min_kernel(m, r, d, lin, t_max, max_kinks):
+    """:func:`faultiso.estimate.newton.ray_min` on sorted kinks, compiled.
+
+    Returns (t, status): status 0 with the minimiser t, or 1 when more than
+    ``max_kinks`` rows cross ±M in (0, t_max) (the caller brackets the root instead).
+    """
+    dphi0 = _dphi(m, r, d, lin, 0.0)
+    if not dphi0 < 0.0:
+        return 0.0, 0
+    if _dphi(m, r, d, lin, t_max) <= 0.0:
+        return t_max, 0                     # still descending at the end (a full Newton step)
+    rows = r.size
+    # Each row's first and second crossing of ±M in (0, t_max), and which it is.
+    count = 0
+    t_first = t_max
+    for i in range(rows):
+        di = d[i]
+        if di == 0.0:
+            continue
+        tp = (r[i] - m) / di
+        tm = (r[i] + m) / di
+        if (0.0 < tp < t_max) or (0.0 < tm < t_max):
+            count += 1
+            for t in (tp, tm):
+                if 0.0 < t < t_max and t < t_first:
+                    t_first = t
+    if count > max_kinks:
+        return 0.0, 1
+    tau = 0.5 * t_first
+    kappa0 = 0.0                            # slope of φ' on the first piece: 2 Σ dᵢ² inside
+    kinks = np.empty(2 * count)
+    deltas = np.empty(2 * count)
+    nk = 0
+    for i in range(rows):
+        di = d[i]
+        d2 = 2.0 * di * di
+        inside0 = abs(r[i] - tau * di) <= m
+        if inside0:
+            kappa0 += d2
+        if di == 0.0:
+            continue
+        tp = (r[i] - m) / di
+        tm = (r[i] + m) / di
+        ok_p = 0.0 < tp < t_max
+        ok_m = 0.0 < tm < t_max
+        if not (ok_p or ok_m):
+            continue
+        sign0 = -d2 if inside0 else d2      # the first crossing: the row leaves or enters
+        if ok_p and ok_m:
+            kinks[nk] = min(tp, tm)
+            deltas[nk] = sign0
+            kinks[nk + 1] = max(tp, tm)
+            deltas[nk + 1] = -sign0
+            nk += 2
+        else:
+            kinks[nk] = tp if ok_p else tm
+            deltas[nk] = sign0
+            nk += 1
+    order = np.argsort(kinks[:nk], kind="mergesort")
+    edge = 0.0
+    slope = kappa0
+    at_edge = dphi0
+    for q in range(nk + 1):
+        nxt = kinks[order[q]] if q < nk else t_max
+        s = max(slope, 0.0)                 # rounding of the running sum
+        at_next = at_edge + s * (nxt - edge)
+        if at_next >= 0.0:
+            if s <= 0.0:
+                return edge, 0
+            return min(edge - at_edge / s, nxt), 0
+        edge = nxt
+        at_edge = at_next
+        if q < nk:
+            slope += deltas[order[q]]
+    return t_max, 0
+
+
+def compile_kernels() -> None:
+    """Compile every kernel now (or load it from numba's cache), on a 2-parameter problem.
+
+    numba compiles a function, and everything it calls, at its first call; a caller that
+    must not pay that inside a timed section (an audit worker under a per-record time
+    limit, a station loop's first test) calls this first.
+    """
+    h = np.array([[2.0, 1.0], [1.0, 1.0]])
+    ones = np.ones(2)
+    box_qp_kernel(h, ones, -ones, ones, np.zeros(2), 20, False)
+    ray_min_kernel(1.0, ones, ones, 0.0, 1.0, 4096)
