@@ -1,4 +1,4 @@
-"""The exact numpy iteration: its box QP against scipy's bounded least squares, its line
+"""The exact iteration (numpy, with compiled kernels): its box QP against scipy's bounded least squares, its line
 search against a direct scalar minimisation, and the Newton iteration against the cvxpy
 reference formulation.  Reference values come from scipy.optimize (lsq_linear, BVLS;
 minimize_scalar, bounded Brent) and cvxpy with Clarabel."""
@@ -36,6 +36,42 @@ def test_box_qp_matches_bounded_least_squares(seed, n, dead_column, box, colline
         assert np.all(z >= lo) and np.all(z <= hi)
         f = np.sum((a @ z - y) ** 2)
         assert f <= f_ref + 1e-9 * (1.0 + f_ref)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 100_000), st.integers(3, 10), st.integers(1, 3), st.floats(0.05, 3.0))
+def test_box_qp_with_exactly_collinear_columns_matches_bounded_least_squares(seed, n, copies, box):
+    # Exact copies of a column (a protocol that cannot separate two parameters at all): the
+    # free block's Cholesky factorisation breaks down and the compiled kernel takes the
+    # least-norm step (Jacobi eigen-decomposition) and follows null-space rays to the bounds.
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(3 * n + 2, n)) * rng.uniform(0.1, 10.0, n)
+    for k in range(1, min(copies, n - 1) + 1):
+        a[:, k] = a[:, 0] * rng.choice([-2.0, -1.0, 0.5, 1.0, 3.0])
+    y = rng.normal(size=a.shape[0]) * 5.0
+    lo = -box * rng.uniform(0.5, 1.5, n)
+    hi = box * rng.uniform(0.5, 1.5, n)
+    ref = lsq_linear(a, y, bounds=(lo, hi), method="bvls", tol=1e-14)
+    f_ref = np.sum((a @ ref.x - y) ** 2)
+    for warm in (False, True):
+        z = newton.box_qp(a.T @ a, a.T @ y, lo, hi, rng.uniform(lo, hi), warm=warm)
+        assert np.all(z >= lo) and np.all(z <= hi)
+        f = np.sum((a @ z - y) ** 2)
+        assert f <= f_ref + 1e-9 * (1.0 + f_ref)
+
+
+def test_least_norm_solve_matches_numpy_lstsq():
+    # Reference: numpy.linalg.lstsq (SVD), the same rcond convention.
+    from faultiso.estimate.kernels import _least_norm_solve
+
+    rng = np.random.default_rng(7)
+    for rank in (1, 3, 5):
+        b = rng.normal(size=(6, rank))
+        h = b @ b.T                                         # 6 × 6, PSD, of this rank
+        rhs = rng.normal(size=6)
+        x = np.zeros(6)
+        _least_norm_solve(h, rhs, x, 1e-12)
+        np.testing.assert_allclose(x, np.linalg.lstsq(h, rhs, rcond=1e-12)[0], rtol=1e-8, atol=1e-10)
 
 
 @settings(max_examples=40, deadline=None)
