@@ -232,3 +232,11 @@ def test_shipped_records_validate_and_match_truth(name):
         assert d.findings[0]["candidates"] == ["accel_bias_x"]
     if name == "attitude_outputs":
         assert d.findings[0]["candidates"] == ["accel_bias_y"]
+
+
+def test_warm_up_compiles_the_kernels_and_returns_the_diagnoser():
+    from faultiso.estimate import kernels
+
+    d = faultiso.Diagnoser("totem3000")
+    assert d.warm_up() is d
+    assert kernels.box_qp_kernel.signatures and kernels.ray_min_kernel.signatures
