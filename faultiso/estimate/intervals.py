@@ -21,7 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from faultiso.estimate.newton import FrozenModel, frozen_quadratic, newton_polish, solve_psd
+from faultiso.estimate.kernels import class_endpoint_kernel
+from faultiso.estimate.newton import FrozenModel, newton_polish
 from faultiso.estimate.problem import Attempt, LadderExhausted, Solution, extreme, step_forced
 from faultiso.estimate.system import RobustSystem, huber, huber_slope
 
@@ -134,41 +135,20 @@ def _class_endpoint(sys: RobustSystem, cc: np.ndarray, f_max: float, r_start: np
     that point; when they are the assumed ones, the true loss and gradient there equal the
     quadratic's, so z satisfies the KKT conditions of the true (convex) problem.  Starts
     from the classes at ``r_start``; None if they do not settle, the point leaves the box,
-    or the quadratic cannot reach f_max.
+    or the quadratic cannot reach f_max.  The rounds run compiled
+    (:func:`faultiso.estimate.kernels.class_endpoint_kernel`).
     """
-    m = sys.m
-    out = np.abs(r_start) > m
-    sign = np.sign(r_start)
     # Parameters with a zero column (not in the data at all) keep their value; cᶜ is zero
     # there (it lies in the range of the Gram matrix).
     live = np.diag(sys.gram) > 0
     if np.any(cc[~live] != 0):
         return None
-    r = r_start
-    for _ in range(max_rounds):
-        h, b = frozen_quadratic(sys, r)
-        # The constant of the frozen quadratic: Σ_I ỹ² + Σ_O (2M s ỹ − M²).
-        k = float(np.sum(np.where(out, 2.0 * m * sign * sys.y - m * m, sys.y * sys.y)))
-        sol_live = solve_psd(h[live][:, live], np.column_stack([b[live], cc[live]]))
-        sol = np.zeros((cc.size, 2))
-        sol[live] = sol_live
-        sol[~live, 0] = z_ref[~live]
-        z_c, w = sol[:, 0], sol[:, 1]
-        f_min = k - float(b @ z_c)
-        q = float(cc @ w)
-        if not (q > 0 and f_max > f_min and np.all(np.isfinite(sol))):
-            return None
-        tau = float(np.sqrt((f_max - f_min) / q))
-        z = z_c + tau * w
-        if np.any(z < lo) or np.any(z > hi):
-            return None
-        r = sys.residual(z)
-        out_new = np.abs(r) > m
-        sign_new = np.sign(r)
-        if np.array_equal(out_new, out) and np.array_equal(sign_new[out], sign[out]):
-            return z, r, 1.0 / (2.0 * tau)
-        out, sign = out_new, sign_new
-    return None
+    settled, z, r, mu = class_endpoint_kernel(sys.a, sys.y, sys.m, sys.gram, np.ascontiguousarray(cc, dtype=float),
+                                              float(f_max), np.ascontiguousarray(r_start, dtype=float),
+                                              np.ascontiguousarray(z_ref, dtype=float),
+                                              np.ascontiguousarray(lo, dtype=float),
+                                              np.ascontiguousarray(hi, dtype=float), live, int(max_rounds))
+    return (z, r, float(mu)) if settled else None
 
 
 def certified_intervals(sys: RobustSystem, cs: np.ndarray, z_best: np.ndarray, f_best: float, delta: float,

@@ -423,6 +423,111 @@ def ray_min_kernel(m, r, d, lin, t_max, max_kinks):
     return t_max, 0
 
 
+# ----------------------------------------------------------------------------------------
+# Interval endpoints by class iteration
+# ----------------------------------------------------------------------------------------
+
+@_jit
+def class_endpoint_kernel(a, y, m, gram, cc, f_max, r_start, z_ref, lo, hi, live, max_rounds):
+    """The class iteration of :func:`faultiso.estimate.intervals._class_endpoint`, compiled.
+
+    Returns (settled, z, r, μ).  Each round: the frozen-class quadratic zᵀHz − 2bᵀz + k
+    at the current classes (H from the Gram matrix less the outlier rows, or from the
+    inlier rows when they are fewer), its constrained maximiser z = H⁻¹b + τH⁻¹cᶜ on the
+    live coordinates, and the classes re-read at z.
+    """
+    rows, n = a.shape
+    out = np.empty(rows, np.bool_)
+    sgn = np.empty(rows)
+    for i in range(rows):
+        out[i] = abs(r_start[i]) > m
+        sgn[i] = np.sign(r_start[i])
+    idx = np.empty(n, np.int64)
+    nl = 0
+    for j in range(n):
+        if live[j]:
+            idx[nl] = j
+            nl += 1
+    h = np.empty((n, n))
+    b = np.empty(n)
+    rhs = np.empty(nl)
+    sol = np.empty(nl)
+    z_c = np.empty(n)
+    w = np.empty(n)
+    z = np.empty(n)
+    r = np.empty(rows)
+    for _ in range(max_rounds):
+        n_out = 0
+        const = 0.0
+        for i in range(rows):
+            if out[i]:
+                n_out += 1
+                const += 2.0 * m * sgn[i] * y[i] - m * m
+            else:
+                const += y[i] * y[i]
+        from_outliers = 2 * n_out <= rows
+        for p in range(n):
+            for q in range(n):
+                h[p, q] = gram[p, q] if from_outliers else 0.0
+        for p in range(n):
+            b[p] = 0.0
+        for i in range(rows):
+            v = m * sgn[i] if out[i] else y[i]
+            for p in range(n):
+                b[p] += a[i, p] * v
+            if out[i] == from_outliers:     # the rows that H adds (inliers) or removes (outliers)
+                sign_h = -1.0 if from_outliers else 1.0
+                for p in range(n):
+                    aip = sign_h * a[i, p]
+                    for q in range(p, n):
+                        h[p, q] += aip * a[i, q]
+        for p in range(n):
+            for q in range(p):
+                h[p, q] = h[q, p]
+        for p in range(nl):
+            rhs[p] = b[idx[p]]
+        _solve_block(h, idx, nl, rhs, sol)
+        for j in range(n):
+            z_c[j] = z_ref[j]
+            w[j] = 0.0
+        for p in range(nl):
+            z_c[idx[p]] = sol[p]
+        for p in range(nl):
+            rhs[p] = cc[idx[p]]
+        _solve_block(h, idx, nl, rhs, sol)
+        for p in range(nl):
+            w[idx[p]] = sol[p]
+        f_min = const
+        qq = 0.0
+        finite = True
+        for j in range(n):
+            f_min -= b[j] * z_c[j]
+            qq += cc[j] * w[j]
+            finite = finite and np.isfinite(z_c[j]) and np.isfinite(w[j])
+        if not (qq > 0.0 and f_max > f_min and finite):
+            return False, z, r, 0.0
+        tau = np.sqrt((f_max - f_min) / qq)
+        for j in range(n):
+            z[j] = z_c[j] + tau * w[j]
+            if z[j] < lo[j] or z[j] > hi[j]:
+                return False, z, r, 0.0
+        same = True
+        for i in range(rows):
+            t = y[i]
+            for p in range(n):
+                t -= a[i, p] * z[p]
+            r[i] = t
+            o = abs(t) > m
+            s = np.sign(t)
+            if o != out[i] or (o and s != sgn[i]):
+                same = False
+            out[i] = o
+            sgn[i] = s
+        if same:
+            return True, z, r, 1.0 / (2.0 * tau)
+    return False, z, r, 0.0
+
+
 def compile_kernels() -> None:
     """Compile every kernel now (or load it from numba's cache), on a 2-parameter problem.
 
@@ -434,3 +539,6 @@ def compile_kernels() -> None:
     ones = np.ones(2)
     box_qp_kernel(h, ones, -ones, ones, np.zeros(2), 20, False)
     ray_min_kernel(1.0, ones, ones, 0.0, 1.0, 4096)
+    a = np.asfortranarray(np.eye(2))             # RobustSystem keeps Ã in Fortran order
+    class_endpoint_kernel(a, ones, 1.0, a.T @ a, ones, 4.0, ones, np.zeros(2), -4.0 * ones, 4.0 * ones,
+                          np.ones(2, np.bool_), 2)

@@ -56,6 +56,33 @@ def test_gram_extremes_and_certified_intervals_agree_with_cvxpy(seed):
         assert iv.low <= ref_lo + 1e-7 and iv.high >= ref_hi - 1e-7
 
 
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("huber_m", [3.0, 0.3])   # few outlier rows; most rows outliers (H from the inliers)
+def test_class_endpoint_reaches_the_reference_extreme(seed, huber_m):
+    from faultiso.estimate.intervals import _class_endpoint
+
+    base, n = spiky_system(seed, fault=0.3)
+    sys = system.RobustSystem(base.a, base.y, huber_m)
+    lo, hi = -20 * np.ones(n), 20 * np.ones(n)
+    best = problem.fit(sys, lo, hi)
+    f_max = best.objective + 15.0
+    r_best = sys.residual(best.z)
+    settled = 0
+    for j in range(n):
+        for sense in (+1.0, -1.0):
+            got = _class_endpoint(sys, sense * np.eye(n)[j], f_max, r_best, best.z, lo, hi)
+            if got is None:
+                continue                      # classes did not settle: the caller refines instead
+            z, r, mu = got
+            settled += 1
+            ref = problem.extreme(sys, np.eye(n)[j], sense, f_max, lo, hi, route="cvxpy").value
+            assert sense * z[j] == pytest.approx(ref, abs=1e-5)
+            np.testing.assert_allclose(r, sys.residual(z), rtol=0, atol=1e-9)
+            assert system.huber(r, sys.m).sum() == pytest.approx(f_max, rel=1e-9)
+            assert mu > 0
+    assert settled >= n                       # most endpoints settle from the best fit's classes
+
+
 def test_ellipsoid_interval_declines_at_a_bound():
     sys, n = spiky_system(0, fault=5.0)
     lo, hi = -np.ones(n), np.ones(n)     # the fault is pinned at its bound
