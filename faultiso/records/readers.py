@@ -898,6 +898,63 @@ def _packed(digest: str):
     return raw if raw.hex() == digest else digest
 
 
+class MemoryDigests:
+    """Where a :class:`DuplicateChecker` keeps its digests by default: in memory, as bytes.
+
+    Per record one tuple ``(identity, source, sha256, (run_id, run digest, …))`` under
+    its identity, and under each run digest the same tuple (the run's owner): about
+    1 KB per record of four runs.  An audit of a whole fleet keeps them on disk instead
+    (``faultiso.fleet.scratch.SqliteDigests``, the same methods).
+    """
+
+    def __init__(self):
+        # identity -> one seen tuple, or a list of them when the identity recurs
+        self._by_identity: dict[tuple, object] = {}
+        # run digest -> the seen tuple of the first record holding it
+        self._runs: dict = {}
+        self._sources: dict = {}  # one string object per source file
+        self._last = None  # the tuple of the record added last
+
+    def sizes(self) -> tuple[int, int]:
+        """(identities, run digests) kept."""
+        return len(self._by_identity), len(self._runs)
+
+    def records_of(self, identity: tuple) -> list[tuple]:
+        """``(source, sha256, {run_id: digest})`` of each record seen with ``identity``, in order."""
+        found = self._by_identity.get(identity)
+        seen = () if found is None else found if isinstance(found, list) else (found,)
+        return [(prev[1], prev[2], dict(zip(prev[3][::2], prev[3][1::2], strict=True))) for prev in seen]
+
+    def add_record(self, identity: tuple, source, sha256, runs: dict) -> None:
+        """Keep a record's digests (``runs``: run_id -> digest, in the record's order)."""
+        if source is not None:
+            source = self._sources.setdefault(source, source)
+        seen = (identity, source, sha256, tuple(x for pair in runs.items() for x in pair))
+        found = self._by_identity.get(identity)
+        if found is None:
+            self._by_identity[identity] = seen
+        elif isinstance(found, list):
+            found.append(seen)
+        else:
+            self._by_identity[identity] = [found, seen]
+        self._last = seen
+
+    def run_owner(self, digest) -> tuple | None:
+        """``(identity, source, run_id)`` of the first run kept with ``digest``, or None."""
+        owner = self._runs.get(digest)
+        if owner is None:
+            return None
+        o_ident, o_src, _, o_runs = owner
+        # the owner's first run with this digest (digests sit at the odd places)
+        o_rid = next(o_runs[i - 1] for i in range(1, len(o_runs), 2) if o_runs[i] == digest)
+        return o_ident, o_src, o_rid
+
+    def own_run(self, digest, run_id: str) -> None:
+        """Make run ``run_id`` of the record added last the owner of ``digest``."""
+        # the run id is found again in the owner's tuple (run_owner): not kept twice
+        self._runs[digest] = self._last
+
+
 class DuplicateChecker:
     """Spots the same test filed twice across many records, in constant memory per record.
 
@@ -911,20 +968,17 @@ class DuplicateChecker:
     * ``duplicate_run`` — a run whose samples are identical to a run of another
       identity or another run_id (pasted data).
 
-    Only digests are kept, as bytes: per record one tuple ``(identity, source, sha256,
-    (run_id, run digest, …))`` under its identity, and under each run digest the
-    same tuple (the run's owner).  About 1 KB per record of four runs.
+    Only digests are kept, as bytes, in ``digests``: a :class:`MemoryDigests` (about
+    1 KB per record of four runs) unless another store with its methods is given,
+    e.g. ``faultiso.fleet.scratch.SqliteDigests`` (on disk: what a fleet audit uses).
     """
 
-    def __init__(self):
-        # identity -> one seen tuple, or a list of them when the identity recurs
-        self._by_identity: dict[tuple, object] = {}
-        # run digest -> the seen tuple of the first record holding it
-        self._runs: dict = {}
-        self._sources: dict = {}  # one string object per source file
+    def __init__(self, digests=None):
+        self._digests = MemoryDigests() if digests is None else digests
 
     def __repr__(self) -> str:
-        return f"<DuplicateChecker {len(self._by_identity)} identities, {len(self._runs)} run digests>"
+        identities, runs = self._digests.sizes()
+        return f"<DuplicateChecker {identities} identities, {runs} run digests>"
 
     def add(self, record: Record) -> list[RecordError]:
         errs: list[RecordError] = []
@@ -933,15 +987,14 @@ class DuplicateChecker:
         desc = f"unit_id={ident[0]!r}, serial={ident[1]!r}, test_date={ident[2]!r}"
         sha = _packed(record.sha256)
         runs = {rid: _packed(h) for rid, h in record.run_sha256.items()}
-        found = self._by_identity.get(ident)
-        for prev in (() if found is None else found if isinstance(found, list) else (found,)):
-            there = prev[1] or "DataFrame"
-            if prev[2] == sha:
+        store = self._digests
+        for prev_source, prev_sha, prev_runs in store.records_of(ident):
+            there = prev_source or "DataFrame"
+            if prev_sha == sha:
                 errs.append(RecordError(
                     f"{here}: the record ({desc}) is an exact copy of the one in {there}. Keep one of the files.",
                     code="duplicate_record", file=record.source, column="unit_id"))
                 continue
-            prev_runs = dict(zip(prev[3][::2], prev[3][1::2], strict=True))
             collisions = [r for r in runs if r in prev_runs and prev_runs[r] != runs[r]]
             for rid in collisions:
                 errs.append(RecordError(
@@ -955,24 +1008,13 @@ class DuplicateChecker:
                     "record per identity: merge the files if they hold parts of one test, or give the tests "
                     "distinct test_date or serial values.",
                     code="duplicate_identity", file=record.source, column="unit_id"))
-        source = record.source
-        if source is not None:
-            source = self._sources.setdefault(source, source)
-        seen = (ident, source, sha, tuple(x for pair in runs.items() for x in pair))
-        if found is None:
-            self._by_identity[ident] = seen
-        elif isinstance(found, list):
-            found.append(seen)
-        else:
-            self._by_identity[ident] = [found, seen]
+        store.add_record(ident, record.source, sha, runs)
         for rid, h in runs.items():
-            owner = self._runs.get(h)
+            owner = store.run_owner(h)
             if owner is None:
-                self._runs[h] = seen
+                store.own_run(h, rid)
                 continue
-            o_ident, o_src, _, o_runs = owner
-            # the owner's first run with this digest (digests sit at the odd places)
-            o_rid = next(o_runs[i - 1] for i in range(1, len(o_runs), 2) if o_runs[i] == h)
+            o_ident, o_src, o_rid = owner
             if (o_ident, o_rid) != (ident, rid):
                 errs.append(RecordError(
                     f"{here}: run {rid!r} of {ident[0]} holds exactly the same samples as run {o_rid!r} of "
@@ -1004,5 +1046,5 @@ def _is_path(x) -> bool:
     return isinstance(x, (str, Path, os.PathLike))
 
 
-__all__ = ["read_records", "iter_records", "read_record", "DuplicateChecker", "check_duplicates",
+__all__ = ["read_records", "iter_records", "read_record", "DuplicateChecker", "MemoryDigests", "check_duplicates",
            "BLOCK_BYTES", "CHUNK_ROWS"]
