@@ -11,19 +11,29 @@ The data's path through an audit::
         the first occurrence of a record_key stands, later ones are copies
       → diagnoses/<record_key>.json, written atomically as each result arrives
       → finished entries spilled in input order; results.parquet, errors.csv,
-        duplicates.csv written from the spill
-      → trends.parquet (faultiso.fleet.trends), summary.json, audit.html
+        duplicates.csv written from the spill, a row group at a time
+      → results.parquet read back a row group at a time: the summary's counts, and the
+        valid rows indexed by unit on disk (faultiso.fleet.by_unit), from which
+        trends.parquet (faultiso.fleet.trends) and the worst units are computed a block
+        of whole units at a time; summary.json; audit.html (histograms counted a row
+        group at a time)
 
-Memory.  A local worker holds one record at a time; the serial and Dask engines
-read in this process and hold at most ``2 × workers`` records plus a small
-read-ahead queue.  A record's metadata (an Entry) stays in memory only until it and
-every earlier record are finished; then it goes, in input order, to an unnamed spill
-file beside the outputs (_RowSpill), from which results.parquet, errors.csv and
-duplicates.csv are written at the end, with the diagnosis files.  What grows with
-the fleet is only what later records are checked against: the keys seen (32-byte
-digests, ~120 bytes each) and the DuplicateChecker's digests.  Heads of a file read
-ahead of an earlier, slower one wait in memory (a few hundred bytes each) until
-their turn.
+Memory is flat in the number of records: nothing the audit process holds grows with the
+fleet.  A local worker holds one record at a time; the serial and Dask engines read in
+this process and hold at most ``2 × workers`` records plus a small read-ahead queue.  A
+record's metadata (an Entry) stays in memory only until it and every earlier record are
+finished; then it goes, in input order, to an unnamed spill file beside the outputs
+(_RowSpill).  What every later record is checked against (the keys seen, the keys of
+which a copy came later, the DuplicateChecker's digests, the keys diagnosed, and on a
+resume the keys done before, which the local workers read too) lives in the scratch
+database (faultiso.fleet.scratch: SQLite, a page cache of fixed size), as do the final
+phase's unit index and trend residuals.  The final phase holds one row group of
+results.parquet or one block of units at a time, one Parquet row group of trends,
+and bounded lists (the first invalid records, duplicates and flagged trends, with their
+totals; the worst units).  What remains per record is on disk: the outputs, the spill
+and the scratch database.  Bounded, not by the fleet but by one input file: the heads of
+a file read ahead of an earlier, slower one wait in memory (a few hundred bytes each)
+until their turn.
 
 Keys.  ``config_hash`` is the SHA-256 of the profile's sha256, the faultiso
 version and the reading options; ``record_key`` is the SHA-256 of the record's
@@ -34,6 +44,7 @@ runs, so a diagnosis file on disk is the proof that its record is done.
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import hashlib
 import json
@@ -226,13 +237,16 @@ class AuditResult:
     ----------
     out_dir : Path — the audit directory
     counts : dict — records, diagnosed, resumed, PASS, FAIL, INCONCLUSIVE, INVALID (with
-        the subset worker_crashed and timeout), duplicates, flagged units
+        the subset worker_crashed and timeout), duplicates, copies, flagged_units,
+        flagged_trends
     exit_code : int — 0 when every record was valid, 3 otherwise
     engine : str — engine used
     workers : int — worker processes
     elapsed_s : float — wall time [s]
     diagnosed_per_s : float — records diagnosed in this run per second of wall time [1/s]
-    flagged : tuple — (unit_id, serial, quantity, projected crossing date) of flagged trends
+    flagged : tuple — (unit_id, serial, quantity, projected crossing date) of the first
+        flagged trends by projected crossing (at most ``faultiso.fleet.summary.MAX_LISTED``;
+        all of them are in trends.parquet)
     """
 
     out_dir: Path
@@ -259,8 +273,9 @@ class AuditResult:
         ]
         for unit, serial, qty, when in self.flagged[:10]:
             lines.append(f"    {unit} ({serial}) {qty}: projected {when}")
-        if len(self.flagged) > 10:
-            lines.append(f"    … {len(self.flagged) - 10} more in trends.parquet")
+        total = c.get("flagged_trends", len(self.flagged))
+        if total > 10:
+            lines.append(f"    … {total - 10} more in trends.parquet")
         if c["INVALID"]:
             lines.append(f"  invalid records are listed with their reasons in {self.out_dir / 'errors.csv'}")
         return "\n".join(lines)
@@ -375,26 +390,41 @@ def run_audit(inputs, out_dir, options: AuditOptions | None = None, **kwargs) ->
                   "events": os.fspath(opts.events) if opts.events else None},
     }
     store.write_manifest(manifest)
-    done_before = store.done_keys() if opts.resume else set()
 
+    from faultiso.fleet.scratch import KeyFile, Scratch
+
+    # What grows with the fleet lives on disk (faultiso.fleet.scratch), and goes with the audit.
+    scratch = Scratch(store.root)
+    done_before = KeyFile.write(store.root, store.iter_done_keys()) if opts.resume else frozenset()
+    try:
+        return _audit(paths, store, opts, profile, cfg, events, workers, manifest, scratch, done_before, t0)
+    finally:
+        scratch.close()
+        if isinstance(done_before, KeyFile):
+            done_before.remove()
+
+
+def _audit(paths, store: AuditStore, opts: AuditOptions, profile, cfg: str, events, workers: int, manifest: dict,
+           scratch, done_before, t0: float) -> AuditResult:
+    """The audit of :func:`run_audit` once its directory, manifest and scratch database are ready."""
     from faultiso.errors import RecordWarning
     from faultiso.fleet.engines import make_engine
     from faultiso.fleet.scan import FileEnd, Head, ScanSpec
+    from faultiso.fleet.scratch import KeySet, SqliteDigests
     from faultiso.records import DuplicateChecker
 
-    spec = ScanSpec(read_options=opts.read_options(), config_hash=cfg, skip_keys=frozenset(done_before))
+    spec = ScanSpec(read_options=opts.read_options(), config_hash=cfg, skip_keys=done_before)
     engine = make_engine(opts.engine, profile, spec, workers=workers, scheduler=opts.scheduler,
                          timeout_s=opts.timeout_s, files=len(paths))
-    rows = _RowSpill(store.root)
-    seen: set[bytes] = set()  # keys admitted (record and invalid), as 32-byte digests
-    checker = DuplicateChecker()
+    rows = _RowSpill(store.root, KeySet(scratch, "copied"))
+    seen = KeySet(scratch, "keys_seen")  # keys admitted (record and invalid), as 32-byte digests
+    checker = DuplicateChecker(SqliteDigests(scratch))
     names: dict = {"parameters": set(), "groups": set(), "units": {}, "tolerances": {}}
     counts = {"diagnosed": 0, "resumed": 0}
     heads: dict[tuple, Head] = {}  # read, not yet admitted (an earlier file is still being read)
     file_items: dict[int, int] = {}  # file_index -> number of items, once the file is read
     early: dict[tuple, tuple] = {}  # outcomes of records not yet admitted
     pending: dict[tuple, Entry] = {}  # admitted, waiting for their diagnosis
-    written: set[bytes] = set()  # diagnosis files written by this run (keys as 32-byte digests)
 
     def note(entry: Entry, brief: tuple) -> None:
         verdict, params, groups = brief
@@ -426,11 +456,10 @@ def run_audit(inputs, out_dir, options: AuditOptions | None = None, **kwargs) ->
         brief = None
         if o.kind == "ok":
             key = entry.key if entry is not None else head.info["key"]
-            # Written as soon as it arrives, whoever computed it: a record key fixes the text.
-            kb = bytes.fromhex(key)
-            if kb not in written and key not in done_before:
+            # Written as soon as it arrives, whoever computed it: a record key fixes the text, so a
+            # file already there (from an earlier run, or an exact copy's diagnosis) is this one.
+            if not store.diagnosis_path(key).exists():
                 store.write_diagnosis(key, o.json_text)
-                written.add(kb)
             brief = _brief(o.json_text)
         result = (o.kind, brief, o.code, o.message)
         if entry is not None:
@@ -500,50 +529,26 @@ def run_audit(inputs, out_dir, options: AuditOptions | None = None, **kwargs) ->
     diag_elapsed = (time.monotonic() - t_diag0) if t_diag0 is not None else 0.0
 
     # ---------------------------------------------------------------- final outputs
-    # What later records were checked against is no longer needed: let it go before the
-    # final tables, whose peak it would otherwise add to (it grows with the fleet).
-    checker = None
-    for held in (seen, written, heads, early, pending, done_before):
-        held.clear()
     params = _ordered(names["parameters"])
     groups = sorted(names["groups"])
     rows.flush()
     assert not rows.held, "every admitted record is finished when the engine is drained"
-    tally = _write_tables(store, rows, params, groups, names["units"], names["tolerances"])
+    diagnosed = KeySet(scratch, "diagnosed")
+    tally = _write_tables(store, rows, diagnosed, params, groups, names["units"], names["tolerances"])
     rows.close()
     LAST_MAX_HELD["entries"] = rows.max_held
     n_dups = tally["duplicates"]
-
-    from faultiso.fleet.trends import TrendOptions, iter_trends, write_trends
-
-    trend_opts = TrendOptions(model=opts.trend_model, monotone=opts.monotone, horizon_days=opts.horizon_days,
-                              interval_confidence=profile.confidence, events=events)
-    results_df = _read_results(store)
-    # streamed into trends.parquet; only the flagged series stay in memory, for the summary and report
-    trends = write_trends(store.path("trends.parquet"),
-                          iter_trends(results_df, trend_opts, tolerances=names["tolerances"], units=names["units"]),
-                          keep=lambda row: bool(row["flagged"]))
-
-    from faultiso.fleet.summary import fleet_summary
-
-    summary = fleet_summary(results_df, trends, profile=profile, horizon_days=opts.horizon_days,
-                            findings=_iter_column(store, "findings"))
-    atomic_write_text(store.path("summary.json"), json.dumps(summary, indent=2, sort_keys=True, default=str) + "\n")
-    if opts.report:
-        from faultiso.fleet.report import render_audit_html
-
-        html = render_audit_html(summary, results_df, trends, profile=profile, horizon_days=opts.horizon_days)
-        atomic_write_text(store.path("audit.html"), html)
-    store.prune(_HexKeys(tally["done"]))
+    summary = _final_outputs(store, scratch, profile, opts, events, names)
+    store.prune(_HexKeys(diagnosed))
 
     verdicts = tally["verdicts"]
     crashed, timeouts = tally["crashed"], tally["timeout"]
     flagged = tuple((r["unit_id"], r["serial"], r["quantity"], str(r["projected_crossing"]))
-                    for r in trends.to_dict("records") if r.get("flagged"))
-    flagged_units = len({(f[0], f[1]) for f in flagged})
+                    for r in summary["flagged"])
     out_counts = {"records": tally["records"], **counts, **verdicts,
                   "worker_crashed": crashed, "timeout": timeouts, "duplicates": n_dups,
-                  "copies": tally["copies"], "flagged_units": flagged_units}
+                  "copies": tally["copies"], "flagged_units": summary["flagged_units"],
+                  "flagged_trends": summary["flagged_total"]}
     exit_code = EXIT_INVALID if verdicts["INVALID"] else EXIT_OK
     elapsed = time.monotonic() - t0
     manifest.update(status="complete", finished_utc=datetime.now(UTC).isoformat(timespec="seconds"),
@@ -563,15 +568,15 @@ def _brief(json_text: str) -> tuple:
     return d["verdict"], params, [g["name"] for g in d["groups"]]
 
 
-def _admit(head, path: str, cfg: str, rows: _RowSpill, seen: set, done_before: set,
-           checker) -> Entry | None:
+def _admit(head, path: str, cfg: str, rows: _RowSpill, seen, done_before, checker) -> Entry | None:
     """Register one item, in input order; returns its Entry (state pending, done, failed or copy).
 
     ``checker`` (a DuplicateChecker) sees every valid record in input order, so the
     first occurrence of a record stands and later ones are reported as its duplicates.
-    ``seen`` holds the keys admitted so far (32-byte digests): a later record with the
-    key of an earlier one is a copy, whose first occurrence gets the code
+    ``seen`` holds the keys admitted so far (32-byte digests, a KeySet on disk): a later
+    record with the key of an earlier one is a copy, whose first occurrence gets the code
     ``duplicate_record`` when the tables are written (it may be on disk already).
+    ``done_before`` holds the hex keys diagnosed before this run began (a KeyFile).
     """
     from faultiso.fleet.scan import digest
 
@@ -627,18 +632,18 @@ class _RowSpill:
     Attributes
     ----------
     held : deque — entries in memory, in input order
-    copied : set — keys (32-byte digests) of which a later exact copy was admitted
+    copied : KeySet — keys (32-byte digests) of which a later exact copy was admitted
     admitted : int — entries appended so far
     max_held : int — the most entries held at once (for tests/fleet: memory stays flat)
     """
 
-    def __init__(self, folder):
+    def __init__(self, folder, copied):
         import collections
         import tempfile
 
         self._fh = tempfile.TemporaryFile(mode="w+b", dir=folder, prefix=".rows-")
         self.held: collections.deque = collections.deque()
-        self.copied: set[bytes] = set()
+        self.copied = copied
         self.admitted = 0
         self.max_held = 0
 
@@ -672,7 +677,7 @@ class _RowSpill:
 class _HexKeys:
     """Membership of hex record keys in a set of 32-byte digests (what :meth:`AuditStore.prune` asks)."""
 
-    def __init__(self, digests: set):
+    def __init__(self, digests):
         self._digests = digests
 
     def __contains__(self, key: str) -> bool:
@@ -689,15 +694,25 @@ def _ordered(names) -> list[str]:
     return order_parameters(names)
 
 
-def _write_tables(store: AuditStore, rows: _RowSpill, params: list, groups: list, units: dict,
+def _write_tables(store: AuditStore, rows: _RowSpill, diagnosed, params: list, groups: list, units: dict,
                   tolerances: dict) -> dict:
     """results.parquet, errors.csv and duplicates.csv in one pass over the spilled entries.
 
-    Returns the tallies the audit reports: records, copies, verdicts, crashed, timeout,
-    duplicates, and ``done`` (the keys, as 32-byte digests, of the diagnosed records).
+    Each file is written as the entries stream by (a row group of results.parquet at a
+    time).  ``diagnosed`` (a KeySet) receives the keys, as 32-byte digests, of the
+    diagnosed records.  Returns the tallies the audit reports: records, copies,
+    verdicts, crashed, timeout and duplicates.
     """
+    with contextlib.ExitStack() as stack:
+        return _write_tables_in(stack, store, rows, diagnosed, params, groups, units, tolerances)
+
+
+def _write_tables_in(stack, store: AuditStore, rows: _RowSpill, diagnosed, params: list, groups: list, units: dict,
+                     tolerances: dict) -> dict:
+    """:func:`_write_tables`, its temporary files closed by ``stack``."""
     import csv
-    import io
+    import shutil
+    import tempfile
 
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -707,16 +722,21 @@ def _write_tables(store: AuditStore, rows: _RowSpill, params: list, groups: list
     sch = schema(params, groups, units, tolerances).with_metadata({
         b"faultiso.schema": b"faultiso.audit.results/1", b"faultiso.version": __version__.encode()})
     names = sch.names
-    err_buf, dup_buf = io.StringIO(), io.StringIO()
-    errs = csv.writer(err_buf, lineterminator="\n")
+    tally = {"records": 0, "copies": 0, "verdicts": {v: 0 for v in ("PASS", "FAIL", "INCONCLUSIVE", "INVALID")},
+             "crashed": 0, "timeout": 0, "duplicates": 0}
+    verdicts = tally["verdicts"]
+    # The CSV rows go to unnamed temporary files as they come (gone with the process, even after
+    # kill -9), copied to their final names after results.parquet: the three files are then
+    # written one after the other, as the kill tests expect (one numbered atomic write each).
+    csv_parts = {name: stack.enter_context(tempfile.TemporaryFile("w+", dir=store.root, prefix=".part-",
+                                                                  encoding="utf-8", newline=""))
+                 for name in ("errors.csv", "duplicates.csv")}
+    errs = csv.writer(csv_parts["errors.csv"], lineterminator="\n")
     errs.writerow(["record_key", "source_file", "source_row", "unit_id", "serial", "test_date", "error_code",
                    "error"])
-    dupw = csv.writer(dup_buf, lineterminator="\n")
-    dupw.writerow(["record_key", "source_file", "source_row", "unit_id", "serial", "test_date", "diagnosed", "code",
-                   "message"])
-    tally = {"records": 0, "copies": 0, "verdicts": {v: 0 for v in ("PASS", "FAIL", "INCONCLUSIVE", "INVALID")},
-             "crashed": 0, "timeout": 0, "duplicates": 0, "done": set()}
-    verdicts = tally["verdicts"]
+    dupw = csv.writer(csv_parts["duplicates.csv"], lineterminator="\n")
+    dupw.writerow(["record_key", "source_file", "source_row", "unit_id", "serial", "test_date", "diagnosed",
+                   "code", "message"])
     with atomic_path(store.path("results.parquet")) as tmp:
         with pq.ParquetWriter(tmp, sch, compression="zstd") as writer:
             batch: list[dict] = []
@@ -732,8 +752,8 @@ def _write_tables(store: AuditStore, rows: _RowSpill, params: list, groups: list
                 where = [e.key, m["source_file"], "" if m["source_row"] is None else m["source_row"],
                          m["unit_id"] or "", m["serial"] or "", m["test_date"] or ""]
                 for d in e.duplicates:
-                    diagnosed = "yes" if e.state == "done" else ("as " + e.key[:12] if e.state == "copy" else "no")
-                    dupw.writerow([*where, diagnosed, d["code"], d["message"]])
+                    as_diagnosed = "yes" if e.state == "done" else ("as " + e.key[:12] if e.state == "copy" else "no")
+                    dupw.writerow([*where, as_diagnosed, d["code"], d["message"]])
                     tally["duplicates"] += 1
                 if e.state == "copy":
                     tally["copies"] += 1
@@ -743,7 +763,7 @@ def _write_tables(store: AuditStore, rows: _RowSpill, params: list, groups: list
                     m["duplicate"] = ",".join(filter(None, [m.get("duplicate"), "duplicate_record"]))
                 if e.state == "done":
                     verdicts[e.verdict] += 1
-                    tally["done"].add(bytes.fromhex(e.key))
+                    diagnosed.add(bytes.fromhex(e.key))
                     d = json.loads(store.read_diagnosis_text(e.key))
                 else:
                     verdicts["INVALID"] += 1
@@ -757,33 +777,65 @@ def _write_tables(store: AuditStore, rows: _RowSpill, params: list, groups: list
                     wrote = True
             if batch or not wrote:
                 flush()
-    atomic_write_text(store.path("errors.csv"), err_buf.getvalue())
-    atomic_write_text(store.path("duplicates.csv"), dup_buf.getvalue())
+    for name, part in csv_parts.items():
+        part.seek(0)
+        with atomic_path(store.path(name)) as tmp, open(tmp, "w", encoding="utf-8", newline="") as fh:
+            shutil.copyfileobj(part, fh)
     return tally
 
 
-#: Columns of results.parquet that no final step reads from the table in memory: the
-#: digests, the fit's details, and the findings' text (streamed, :func:`_iter_column`).
-UNREAD_COLUMNS = frozenset({"content_sha256", "config_hash", "findings", "n_findings", "misfit", "noise_sigma_mps",
-                            "outliers", "samples", "solver_status", "warnings"})
+def _final_outputs(store: AuditStore, scratch, profile, opts: AuditOptions, events, names: dict) -> dict:
+    """trends.parquet, summary.json and audit.html from results.parquet; returns the summary.
 
-
-def _read_results(store: AuditStore):
-    """results.parquet as a DataFrame, without :data:`UNREAD_COLUMNS` (a third of its memory)."""
-    import pyarrow.parquet as pq
+    results.parquet is read a row group at a time, twice (three times with the report):
+    once into the summary's counts and the scratch database's unit index, from which the
+    trends and the worst units are computed a block of whole units at a time; and for
+    the report's histograms.  Nothing held grows with the fleet.
+    """
+    from faultiso.fleet.by_unit import UnitIndex, value_columns
+    from faultiso.fleet.results import column_names, iter_chunks
+    from faultiso.fleet.scratch import ResidualTable
+    from faultiso.fleet.summary import (
+        FlaggedTrends,
+        ResultTally,
+        summary_document,
+        tally_columns,
+        worst_units,
+    )
+    from faultiso.fleet.trends import TrendOptions, iter_trends, write_trends
 
     path = store.path("results.parquet")
-    names = pq.read_schema(path).names
-    return pq.read_table(path, columns=[n for n in names if n not in UNREAD_COLUMNS]).to_pandas()
+    columns = column_names(path)
+    tally = ResultTally(columns)
+    index = UnitIndex(scratch, columns)
+    wanted = {*tally_columns(columns), "unit_id", "serial", "test_date", "record_key", "verdict",
+              *value_columns(columns)}
+    for chunk in iter_chunks(path, [c for c in columns if c in wanted]):
+        tally.add(chunk)
+        index.add(chunk)
+    index.finish()
 
+    trend_opts = TrendOptions(model=opts.trend_model, monotone=opts.monotone, horizon_days=opts.horizon_days,
+                              interval_confidence=profile.confidence, events=events)
+    plotted = 0
+    if opts.report:
+        from faultiso.fleet.report import MAX_TREND_PLOTS as plotted
+    flagged = FlaggedTrends(plotted=plotted)
+    trends = iter_trends(index, trend_opts, tolerances=names["tolerances"], units=names["units"],
+                         residuals=ResidualTable(scratch))
+    write_trends(store.path("trends.parquet"), flagged.watch(trends))
+    worst = worst_units(index, tally.parameters, tally.groups, profile)
+    summary = summary_document(tally, worst, flagged, units=index.units, profile=profile,
+                               horizon_days=opts.horizon_days)
+    atomic_write_text(store.path("summary.json"), json.dumps(summary, indent=2, sort_keys=True, default=str) + "\n")
+    if opts.report:
+        from faultiso.fleet.report import EstimateHistograms, render_audit_html
 
-def _iter_column(store: AuditStore, name: str):
-    """The values of one column of results.parquet, row by row, read a row group at a time."""
-    import pyarrow.parquet as pq
-
-    with pq.ParquetFile(store.path("results.parquet")) as f:
-        for i in range(f.num_row_groups):
-            yield from f.read_row_group(i, columns=[name]).column(0).to_pylist()
+        hists = EstimateHistograms(columns, profile)
+        hists.scan(lambda: iter_chunks(path, hists.columns()))
+        html = render_audit_html(summary, hists, flagged.plotted(), profile=profile, horizon_days=opts.horizon_days)
+        atomic_write_text(store.path("audit.html"), html)
+    return summary
 
 
 def _load_events(events):

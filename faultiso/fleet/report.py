@@ -14,6 +14,12 @@ Sections: verdict counts; rates by system and by year; by parameter; the
 parameters most often ``undetermined``; units flagged by the prognosis with their
 trend plots; the worst units; per-parameter distributions; invalid records;
 duplicates.
+
+Bounded whatever the fleet's size: the tables list at most
+``faultiso.fleet.summary.MAX_LISTED`` rows each (the summary keeps no more) and
+say how many more the CSV or Parquet file holds; at most :data:`MAX_TREND_PLOTS`
+trends are drawn, the first by projected crossing; the distributions are histograms
+counted a row group at a time (:class:`EstimateHistograms`).
 """
 
 from __future__ import annotations
@@ -23,8 +29,8 @@ from datetime import date
 
 #: Most trend plots drawn (the flagged series sorted by projected crossing).
 MAX_TREND_PLOTS = 24
-#: Most invalid or duplicate records listed in the report (all are in errors.csv / duplicates.csv).
-MAX_LISTED = 200
+#: Bins of each distribution histogram, over ±max(1.5, 1.05 × the largest |value|) [tolerance units].
+HIST_BINS = 30
 
 _TEMPLATE = r"""{% extends "base.html.j2" %}
 {% import "macros.html.j2" as m %}
@@ -83,7 +89,7 @@ limit.</p>
 <thead><tr><th>unit</th><th>serial</th><th>quantity</th><th class="num">tests</th><th>last test</th>
 <th class="num">level at last test</th><th class="num">wear rate per year [{{ conf2 }} interval]</th>
 <th>projected crossing</th><th>earliest plausible</th></tr></thead><tbody>
-{% for r in s.flagged[:max_listed] %}
+{% for r in s.flagged %}
 <tr><td>{{ r.unit_id }}</td><td>{{ r.serial or "" }}</td><td><code>{{ r.quantity }}</code></td>
 <td class="num">{{ r.n_tests }}</td><td>{{ r.last_test }}</td>
 <td class="num">{{ r.level_last|num(r.unit) }} {{ r.unit|unit }}</td>
@@ -93,7 +99,8 @@ limit.</p>
 <td>{{ r.earliest_crossing or "" }}</td></tr>
 {% endfor %}
 </tbody></table></div>
-{% if s.flagged|length > max_listed %}<p class="muted">{{ s.flagged|length - max_listed }} more in trends.parquet.</p>{% endif %}
+{% if s.flagged_total > s.flagged|length %}<p class="muted">{{ s.flagged_total - s.flagged|length }} more in
+trends.parquet (the first {{ s.flagged|length }} by projected crossing are listed).</p>{% endif %}
 {% for p in trend_plots %}{{ m.figure(p.uri, "trend of " ~ p.caption, p.caption) }}{% endfor %}
 {% if n_trend_plots_left %}<p class="muted">{{ n_trend_plots_left }} more flagged trends are in trends.parquet.</p>{% endif %}
 {% else %}<p>No unit is predicted to cross tolerance within the horizon.</p>{% endif %}
@@ -125,12 +132,13 @@ limit.</p>
 {% if s.invalid %}
 <div class="scroll"><table>
 <thead><tr><th>file</th><th class="num">row</th><th>code</th><th>reason</th></tr></thead><tbody>
-{% for r in s.invalid[:max_listed] %}
+{% for r in s.invalid %}
 <tr><td><code>{{ r.source_file }}</code></td><td class="num">{{ r.source_row if r.source_row is not none else "" }}</td>
 <td><code>{{ r.error_code }}</code></td><td>{{ r.error }}</td></tr>
 {% endfor %}
 </tbody></table></div>
-{% if s.invalid|length > max_listed %}<p class="muted">{{ s.invalid|length - max_listed }} more in errors.csv.</p>{% endif %}
+{% if s.invalid_total > s.invalid|length %}<p class="muted">{{ s.invalid_total - s.invalid|length }} more in
+errors.csv (the first {{ s.invalid|length }} in input order are listed).</p>{% endif %}
 {% else %}<p>Every record was valid.</p>{% endif %}
 
 <h2>Duplicates</h2>
@@ -139,11 +147,13 @@ limit.</p>
 duplicates.csv gives every message.</p>
 <div class="scroll"><table>
 <thead><tr><th>unit</th><th>serial</th><th>test date</th><th>file</th><th>code</th></tr></thead><tbody>
-{% for r in s.duplicates[:max_listed] %}
+{% for r in s.duplicates %}
 <tr><td>{{ r.unit_id or "" }}</td><td>{{ r.serial or "" }}</td><td>{{ r.test_date }}</td>
 <td><code>{{ r.source_file }}</code></td><td><code>{{ r.duplicate }}</code></td></tr>
 {% endfor %}
 </tbody></table></div>
+{% if s.duplicates_total > s.duplicates|length %}<p class="muted">{{ s.duplicates_total - s.duplicates|length }} more
+in duplicates.csv (the first {{ s.duplicates|length }} in input order are listed).</p>{% endif %}
 {% else %}<p>No duplicate found.</p>{% endif %}
 {% endblock %}
 """
@@ -164,35 +174,82 @@ def _figure(width_in: float, height_in: float, nrows: int = 1, ncols: int = 1):
     return fig, axes
 
 
-def _distribution_plot(results, profile) -> str | None:
-    import numpy as np
+class EstimateHistograms:
+    """Per-parameter histograms of the valid records' estimates in tolerance units, counted in chunks.
 
-    from faultiso.fleet.results import groups_of, parameters_of
+    A parameter's value is estimate / tolerance; a group's, its combination over its
+    limit.  The bins are fixed by the data, as a histogram of all values at once would
+    fix them: :data:`HIST_BINS` bins over ±max(1.5, 1.05 × the largest |value|), values
+    beyond clipped into the end bins.  That needs the largest |value| before counting,
+    so the chunks are read twice (:meth:`scan`): the counts are exact, and the plot is
+    the one the whole table would give.
+    """
+
+    def __init__(self, columns, profile):
+        from faultiso.fleet.results import groups_of, parameters_of
+
+        self._params = [(n, profile.tolerance_of(n)) for n in parameters_of(list(columns))]
+        self._groups = groups_of(list(columns))
+        self.names = [n for n, _ in self._params] + self._groups
+        self.largest: dict = {}  # name -> the largest |value| (names with a finite value only)
+        self.counts: dict = {}  # name -> counts per bin
+        self.edges: dict = {}  # name -> bin edges
+
+    def columns(self) -> list[str]:
+        """The columns a chunk must hold."""
+        return ["verdict", *[f"{n}_estimate" for n, _ in self._params],
+                *[f"{g}_{x}" for g in self._groups for x in ("estimate", "limit")]]
+
+    def _values(self, chunk):
+        import numpy as np
+
+        is_valid = (chunk["verdict"] != "INVALID").to_numpy()
+        for name, tol in self._params:
+            v = chunk[f"{name}_estimate"].to_numpy(dtype=float)[is_valid] / tol
+            yield name, v[np.isfinite(v)]
+        for name in self._groups:
+            lim = chunk[f"{name}_limit"].to_numpy(dtype=float)[is_valid]
+            v = chunk[f"{name}_estimate"].to_numpy(dtype=float)[is_valid] / lim
+            yield name, v[np.isfinite(v)]
+
+    def scan(self, chunks) -> EstimateHistograms:
+        """Count the values of the DataFrames ``chunks()`` yields (a callable: it is called twice)."""
+        import numpy as np
+
+        for chunk in chunks():
+            for name, v in self._values(chunk):
+                if len(v):
+                    self.largest[name] = max(self.largest.get(name, 0.0), float(np.max(np.abs(v))))
+        for name, big in self.largest.items():
+            lim = max(1.5, big * 1.05)
+            self.edges[name] = np.linspace(-lim, lim, HIST_BINS + 1)  # as numpy.histogram(bins=30, range=±lim)
+            self.counts[name] = np.zeros(HIST_BINS, dtype=np.int64)
+        for chunk in chunks():
+            for name, v in self._values(chunk):
+                if len(v):
+                    edges = self.edges[name]
+                    self.counts[name] += np.histogram(np.clip(v, edges[0], edges[-1]), bins=edges)[0]
+        return self
+
+    @classmethod
+    def of(cls, results, profile) -> EstimateHistograms:
+        """The histograms of a results DataFrame held in memory."""
+        return cls(results.columns, profile).scan(lambda: [results])
+
+
+def _distribution_plot(hists: EstimateHistograms) -> str | None:
     from faultiso.report.plots import figure_data_uri
 
-    # column by column, through a mask: filtering the whole table would copy every column
-    is_valid = (results["verdict"] != "INVALID").to_numpy()
-    columns = list(results.columns)
-    series = []
-    for name in parameters_of(columns):
-        v = results[f"{name}_estimate"].to_numpy(dtype=float)[is_valid] / profile.tolerance_of(name)
-        v = v[np.isfinite(v)]
-        if len(v):
-            series.append((name, v))
-    for name in groups_of(columns):
-        lim = results[f"{name}_limit"].to_numpy(dtype=float)[is_valid]
-        v = results[f"{name}_estimate"].to_numpy(dtype=float)[is_valid] / lim
-        v = v[np.isfinite(v)]
-        if len(v):
-            series.append((name, v))
+    series = [name for name in hists.names if name in hists.counts]
     if not series:
         return None
     ncol = 3
     nrow = math.ceil(len(series) / ncol)
     fig, axes = _figure(10.0, 2.1 * nrow, nrow, ncol)
-    for ax, (name, v) in zip(axes.flat, series, strict=False):
-        lim = max(1.5, float(np.max(np.abs(v))) * 1.05)
-        ax.hist(np.clip(v, -lim, lim), bins=30, range=(-lim, lim), color="#0969da")
+    for ax, name in zip(axes.flat, series, strict=False):
+        edges = hists.edges[name]
+        # the counted bins drawn as ax.hist draws bars (one weighted value per bin)
+        ax.hist(edges[:-1], bins=edges, weights=hists.counts[name], color="#0969da")
         for x in (-1.0, 1.0):
             ax.axvline(x, color="#b42318", ls="--", lw=1)
         ax.set_title(name, fontsize=9)
@@ -265,9 +322,18 @@ def _banner(summary: dict) -> tuple[str, str, list]:
     return verdict, "; ".join(parts) + ".", facts
 
 
-def render_audit_html(summary: dict, results, trends, *, profile, horizon_days: float,
+def render_audit_html(summary: dict, histograms, trend_rows, *, profile, horizon_days: float,
                       confidence: float = 0.95) -> str:
-    """The audit report as one HTML string (reproducible: no time stamp)."""
+    """The audit report as one HTML string (reproducible: no time stamp).
+
+    Parameters
+    ----------
+    summary : dict — the summary document (:func:`faultiso.fleet.summary.summary_document`)
+    histograms : EstimateHistograms, or a results DataFrame (counted here)
+    trend_rows : list of dict, or a trends DataFrame — the flagged trends to plot, the first
+        :data:`MAX_TREND_PLOTS` by (projected crossing, unit_id, quantity) (a DataFrame is
+        filtered and sorted here)
+    """
     import markupsafe
 
     from faultiso.report.html_common import environment
@@ -286,27 +352,29 @@ def render_audit_html(summary: dict, results, trends, *, profile, horizon_days: 
                                                                      for v in cells) + "</tr>")
         return markupsafe.Markup(head + "".join(body) + "</tbody></table></div>")
 
+    if not isinstance(histograms, EstimateHistograms):
+        histograms = EstimateHistograms.of(histograms, profile)
+    if not isinstance(trend_rows, list):
+        from faultiso.fleet.summary import FlaggedTrends
+
+        watch = FlaggedTrends(plotted=MAX_TREND_PLOTS)
+        for r in trend_rows.to_dict("records"):
+            watch.add(r)
+        trend_rows = watch.plotted()
     plots = []
-    left = 0
-    if len(trends):
-        flagged = trends[trends["flagged"]].copy()
-        if len(flagged):
-            flagged["_k"] = flagged["projected_crossing"].astype(str)
-            flagged = flagged.sort_values(["_k", "unit_id", "quantity"], kind="mergesort")
-            for r in flagged.head(MAX_TREND_PLOTS).to_dict("records"):
-                plots.append({"uri": _trend_plot(r),
-                              "caption": f"{r['unit_id']} ({r['serial'] or 'no serial'}) {r['quantity']}"})
-            left = max(0, len(flagged) - MAX_TREND_PLOTS)
+    for r in trend_rows[:MAX_TREND_PLOTS]:
+        plots.append({"uri": _trend_plot(r), "caption": f"{r['unit_id']} ({r['serial'] or 'no serial'}) {r['quantity']}"})
+    left = max(0, summary["flagged_total"] - len(plots))
     verdict, meaning, facts = _banner(summary)
     # the shared environment: autoescape, the number filters, base.html.j2 and macros.html.j2
     template = environment().from_string(_TEMPLATE)
     from faultiso._version import __version__
 
     return template.render(s=summary, pct=_pct, verdict_table=verdict_table, trend_plots=plots,
-                           n_trend_plots_left=left, dist_plot=_distribution_plot(results, profile),
-                           max_listed=MAX_LISTED, conf=f"{100 * confidence:g} %",
+                           n_trend_plots_left=left, dist_plot=_distribution_plot(histograms),
+                           conf=f"{100 * confidence:g} %",
                            conf2=f"{100 * confidence:g} %", banner_verdict=verdict, meaning=meaning, facts=facts,
                            faultiso_version=__version__, generated_at=None)
 
 
-__all__ = ["render_audit_html"]
+__all__ = ["render_audit_html", "EstimateHistograms", "MAX_TREND_PLOTS"]

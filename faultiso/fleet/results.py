@@ -135,6 +135,26 @@ def flatten(meta: dict, diagnosis: dict | None, parameters: list[str], groups: l
     return row
 
 
+def iter_chunks(path, columns=None):
+    """results.parquet a row group at a time, as DataFrames (``columns``: None for all).
+
+    A row group holds at most ``faultiso.fleet.audit.ROW_GROUP`` rows, so what this holds
+    does not grow with the fleet; the final phase of an audit reads the file only this way.
+    """
+    import pyarrow.parquet as pq
+
+    with pq.ParquetFile(path) as f:
+        for i in range(f.num_row_groups):
+            yield f.read_row_group(i, columns=columns).to_pandas()
+
+
+def column_names(path) -> list[str]:
+    """The column names of a results.parquet file (from its schema, without reading rows)."""
+    import pyarrow.parquet as pq
+
+    return pq.read_schema(path).names
+
+
 def parameters_of(columns) -> list[str]:
     """Parameter names present in a results table's columns, in column order."""
     cols = set(columns)
@@ -153,4 +173,4 @@ def base_name(column_parameter: str) -> str:
 
 
 __all__ = ["BASE_COLUMNS", "TAIL_COLUMNS", "VERDICTS", "schema", "flatten", "order_parameters", "names_in",
-           "units_and_tolerances", "parameters_of", "groups_of"]
+           "units_and_tolerances", "parameters_of", "groups_of", "iter_chunks", "column_names"]

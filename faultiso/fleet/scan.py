@@ -14,7 +14,7 @@ the items as the first one did.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Container, Iterator
 from dataclasses import dataclass
 
 
@@ -57,13 +57,14 @@ class ScanSpec:
     ----------
     read_options : dict — keyword arguments of :func:`~faultiso.records.iter_records`
     config_hash : str — the audit's configuration hash (part of every record_key)
-    skip_keys : frozenset — record keys already diagnosed (a resumed audit); such
-        records are described but not diagnosed
+    skip_keys : container of str — record keys already diagnosed (a resumed audit: a
+        :class:`~faultiso.fleet.scratch.KeyFile`, read from disk); such records are
+        described but not diagnosed
     """
 
     read_options: dict
     config_hash: str
-    skip_keys: frozenset = frozenset()
+    skip_keys: Container[str] = frozenset()
 
 
 class _Digest:

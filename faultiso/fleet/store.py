@@ -150,7 +150,8 @@ class AuditStore:
             with contextlib.suppress(FileNotFoundError):
                 (self.root / name).unlink()
         if self.diagnoses_dir.is_dir():
-            for key in list(self._diagnosis_files()):
+            # unlinked as the scan goes: POSIX readdir still returns every entry not removed, once
+            for key in self._diagnosis_files():
                 with contextlib.suppress(FileNotFoundError):
                     self.diagnosis_path(key).unlink()
 
@@ -174,11 +175,14 @@ class AuditStore:
             if name.endswith(".json") and _KEY_RE.match(name[:-5]):
                 yield name[:-5]
 
+    def iter_done_keys(self) -> Iterator[str]:
+        """Keys of the records whose diagnosis file exists (complete, by atomicity), as found."""
+        if self.diagnoses_dir.is_dir():
+            yield from self._diagnosis_files()
+
     def done_keys(self) -> set[str]:
-        """Keys of the records whose diagnosis file exists (complete, by atomicity)."""
-        if not self.diagnoses_dir.is_dir():
-            return set()
-        return set(self._diagnosis_files())
+        """:meth:`iter_done_keys` as a set (an audit streams them into a KeyFile instead)."""
+        return set(self.iter_done_keys())
 
     def write_diagnosis(self, key: str, json_text: str) -> None:
         atomic_write_text(self.diagnosis_path(key), json_text)
@@ -186,10 +190,14 @@ class AuditStore:
     def read_diagnosis_text(self, key: str) -> str:
         return self.diagnosis_path(key).read_text(encoding="utf-8")
 
-    def prune(self, keep: set[str]) -> int:
-        """Delete diagnosis files whose key is not in ``keep`` (records no longer in the inputs)."""
+    def prune(self, keep) -> int:
+        """Delete diagnosis files whose key is not in ``keep`` (records no longer in the inputs).
+
+        ``keep`` needs only ``in`` (an audit passes a set kept on disk); files are removed as
+        the directory is scanned, so nothing is listed in memory.
+        """
         n = 0
-        for key in list(self._diagnosis_files()):
+        for key in self._diagnosis_files():
             if key not in keep:
                 with contextlib.suppress(FileNotFoundError):
                     self.diagnosis_path(key).unlink()

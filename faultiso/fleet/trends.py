@@ -283,59 +283,83 @@ def _to_date(first: date, years: float | None) -> date | None:
 # The fleet
 # ----------------------------------------------------------------------------------------
 
-def _series(results, tolerances: dict, units: dict):
+def _series(source, tolerances: dict, units: dict):
     """(unit_id, serial, quantity, kind, unit, tol, limit, dates, y, lo, hi) for every series.
 
-    Parameters are in tolerance units; groups are already.  Columns are taken out of the
-    DataFrame once, as arrays, and the series cut from them by index ranges.
+    ``source`` gives the valid rows a block of whole units at a time, in unit and date
+    order (:mod:`faultiso.fleet.by_unit`); records without a test date are left out.
+    Parameters are in tolerance units; groups are already.  Each block's columns are
+    arrays, and the series are cut from them by index ranges.
     """
+    from faultiso.fleet.by_unit import unit_ranges
     from faultiso.fleet.results import order_parameters
 
-    params = order_parameters(n for n in tolerances if f"{n}_estimate" in results.columns)
-    groups = sorted(c[:-len("_certified")] for c in results.columns if c.endswith("_certified"))
-    keep_rows = ((results["verdict"] != "INVALID") & results["test_date"].notna()).to_numpy()
-    if not keep_rows.any():
-        return
-    # Sort the four key columns only; every value column is then taken in that order, as an
-    # array (sorting the table would copy every column it holds).
-    keys = results.loc[keep_rows, ["unit_id", "serial", "test_date", "record_key"]].reset_index(drop=True)
-    keys = keys.assign(_serial=keys["serial"].fillna(""))
-    keys = keys.sort_values(["unit_id", "_serial", "test_date", "record_key"], kind="mergesort")
-    where = np.flatnonzero(keep_rows)[keys.index.to_numpy()]
-    unit_ids = keys["unit_id"].to_numpy(dtype=object)
-    serials = keys["_serial"].to_numpy(dtype=object)
-    dates = keys["test_date"].to_numpy(dtype=object)
-    del keys
+    columns = source.columns
+    params = order_parameters(n for n in tolerances if f"{n}_estimate" in columns)
+    groups = sorted(c[:-len("_certified")] for c in columns if c.endswith("_certified"))
+    for block in source.blocks():
+        dated = np.flatnonzero([d is not None for d in block["test_date"]])
+        if not len(dated):
+            continue
+        keys = {k: block[k][dated] for k in ("unit_id", "serial", "test_date")}
+        dates = keys["test_date"]
 
-    def values(column: str) -> np.ndarray:
-        return results[column].to_numpy(dtype=float)[where]
+        def values(column: str, block=block, dated=dated) -> np.ndarray:
+            return block[column][dated]
 
-    cols = {}
-    for name in params:
-        tol = float(tolerances[name])
-        cols[name] = ("parameter", units.get(name, ""), tol,
-                      *(values(f"{name}_{x}") / tol for x in ("estimate", "lo", "hi")), None)
-    for g in groups:
-        cols[g] = ("group", "tol", 1.0, *(values(f"{g}_{x}") for x in ("estimate", "lo", "hi")),
-                   values(f"{g}_limit"))
-    n = len(where)
-    change = np.ones(n, dtype=bool)
-    change[1:] = (unit_ids[1:] != unit_ids[:-1]) | (serials[1:] != serials[:-1])
-    starts = np.flatnonzero(change)
-    ends = np.append(starts[1:], n)
-    for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
-        unit, serial = unit_ids[a], serials[a] or None
-        for name, (kind, unit_name, tol, est, lo, hi, lim) in cols.items():
-            e, lw, h = est[a:b], lo[a:b], hi[a:b]
-            keep = np.isfinite(e) & np.isfinite(lw) & np.isfinite(h)
-            if not keep.any():
-                continue
-            limit = 1.0
-            if lim is not None:
-                li = lim[a:b][keep]
-                li = li[np.isfinite(li)]
-                limit = float(np.median(li)) if len(li) else 2.0
-            yield (unit, serial, name, kind, unit_name, tol, limit, list(dates[a:b][keep]), e[keep], lw[keep], h[keep])
+        cols = {}
+        for name in params:
+            tol = float(tolerances[name])
+            cols[name] = ("parameter", units.get(name, ""), tol,
+                          *(values(f"{name}_{x}") / tol for x in ("estimate", "lo", "hi")), None)
+        for g in groups:
+            cols[g] = ("group", "tol", 1.0, *(values(f"{g}_{x}") for x in ("estimate", "lo", "hi")),
+                       values(f"{g}_limit"))
+        for a, b in unit_ranges(keys):
+            unit, serial = keys["unit_id"][a], keys["serial"][a] or None
+            for name, (kind, unit_name, tol, est, lo, hi, lim) in cols.items():
+                e, lw, h = est[a:b], lo[a:b], hi[a:b]
+                keep = np.isfinite(e) & np.isfinite(lw) & np.isfinite(h)
+                if not keep.any():
+                    continue
+                limit = 1.0
+                if lim is not None:
+                    li = lim[a:b][keep]
+                    li = li[np.isfinite(li)]
+                    limit = float(np.median(li)) if len(li) else 2.0
+                yield (unit, serial, name, kind, unit_name, tol, limit, list(dates[a:b][keep]), e[keep], lw[keep],
+                       h[keep])
+
+
+class MemoryResiduals:
+    """The residuals pooled for the repeatability τ, in memory (the default of :func:`iter_trends`).
+
+    An audit pools them on disk instead (:class:`faultiso.fleet.scratch.ResidualTable`,
+    the same methods): their number grows with the fleet.
+    """
+
+    def __init__(self):
+        self._parts: dict = {}
+
+    def add(self, quantity: str, residuals: np.ndarray, sigmas: np.ndarray) -> None:
+        self._parts.setdefault(quantity, []).append((residuals, sigmas))
+
+    def quantities(self) -> list[str]:
+        return list(self._parts)
+
+    def _arrays(self, quantity: str):
+        parts = self._parts[quantity]
+        return np.concatenate([a for a, _ in parts]), np.concatenate([b for _, b in parts])
+
+    def median_abs_deviation(self, quantity: str) -> float:
+        """median |r − median(r)| of the quantity's residuals (not scaled to σ)."""
+        r, _ = self._arrays(quantity)
+        return float(np.median(np.abs(r - np.median(r))))
+
+    def median_sigma2(self, quantity: str) -> float:
+        """median s² of the quantity's test uncertainties [tol²]."""
+        _, s = self._arrays(quantity)
+        return float(np.median(s**2))
 
 
 def _segments(unit, serial, dates, events) -> tuple[np.ndarray, list]:
@@ -363,22 +387,28 @@ def _prepare(item, opts: TrendOptions, z_iv: float) -> dict:
                 t=t, y=y, lo=lo, hi=hi, s=s, seg=seg, n_seg=n_seg, knots=knots, resets=resets)
 
 
-def iter_trends(results, options: TrendOptions | None = None, *, tolerances: dict, units: dict):
+def iter_trends(results, options: TrendOptions | None = None, *, tolerances: dict, units: dict,
+                residuals=None):
     """The trend rows (dicts with the keys of :data:`TREND_COLUMNS`), one series at a time.
 
+    ``results`` is a results DataFrame, or a source of unit blocks
+    (:class:`faultiso.fleet.by_unit.UnitIndex`: what an audit passes, read from disk).
     Two passes over the series: the first pools the repeatability τ per quantity
-    (keeping only residuals of series with more tests than parameters), the second
-    fits and yields.  Nothing per series is kept between them, so memory does not
-    grow with the number of units.
+    (keeping only residuals of series with more tests than parameters, in
+    ``residuals``: a :class:`MemoryResiduals` unless another pool is given), the second
+    fits and yields, unit after unit.  Nothing per series is kept between them.
     """
     from scipy import stats
 
+    from faultiso.fleet.by_unit import unit_source
+
     opts = options or TrendOptions()
     z_iv = float(stats.norm.ppf(0.5 + opts.interval_confidence / 2))
+    source = unit_source(results)
+    pool = MemoryResiduals() if residuals is None else residuals
 
     # Pass 1: pooled repeatability per quantity.
-    resid: dict = {}
-    for item in _series(results, tolerances, units):
+    for item in _series(source, tolerances, units):
         sr = _prepare(item, opts, z_iv)
         p = sr["n_seg"] + 1 + len(sr["knots"])
         n = len(sr["t"])
@@ -389,17 +419,14 @@ def iter_trends(results, options: TrendOptions | None = None, *, tolerances: dic
         if fit is None:
             continue
         r = (sr["y"] - fit.x @ fit.theta) * math.sqrt(n / (n - int(fit.active.sum())))
-        resid.setdefault(sr["qty"], []).append((r, sr["s"]))
+        pool.add(sr["qty"], r, sr["s"])
     tau: dict = {}
-    for qty, parts in resid.items():
-        r = np.concatenate([a for a, _ in parts])
-        s = np.concatenate([b for _, b in parts])
-        mad = 1.4826 * float(np.median(np.abs(r - np.median(r))))
-        tau[qty] = math.sqrt(max(TAU_MIN_TOL**2, mad**2 - float(np.median(s**2))))
-    del resid
+    for qty in pool.quantities():
+        mad = 1.4826 * pool.median_abs_deviation(qty)
+        tau[qty] = math.sqrt(max(TAU_MIN_TOL**2, mad**2 - pool.median_sigma2(qty)))
 
     # Pass 2: fit and yield.
-    for item in _series(results, tolerances, units):
+    for item in _series(source, tolerances, units):
         sr = _prepare(item, opts, z_iv)
         yield _trend_row(sr, tau.get(sr["qty"], TAU0_TOL), opts)
 
@@ -527,17 +554,16 @@ def trend_schema():
 ROW_GROUP = 5000
 
 
-def write_trends(path, trends, *, keep=None):
+def write_trends(path, trends) -> int:
     """Write trend rows to ``path`` (Parquet, atomically), in row groups as they come.
 
     Parameters
     ----------
     trends : DataFrame, or an iterable of row dicts (e.g. :func:`iter_trends`)
-    keep : callable(row) -> bool, or None — rows to return as well
 
     Returns
     -------
-    DataFrame of the kept rows (all columns), empty when ``keep`` is None
+    int — rows written
     """
     import pandas as pd
     import pyarrow as pa
@@ -547,7 +573,7 @@ def write_trends(path, trends, *, keep=None):
 
     sch = trend_schema()
     rows_iter = trends.to_dict("records") if isinstance(trends, pd.DataFrame) else trends
-    kept = []
+    written = 0
     with atomic_path(path) as tmp:
         with pq.ParquetWriter(tmp, sch, compression="zstd") as writer:
             batch: list = []
@@ -560,18 +586,18 @@ def write_trends(path, trends, *, keep=None):
             wrote = False
             for row in rows_iter:
                 batch.append(row)
-                if keep is not None and keep(row):
-                    kept.append(row)
+                written += 1
                 if len(batch) >= ROW_GROUP:
                     flush()
                     wrote = True
             if batch or not wrote:
                 flush()
-    return pd.DataFrame(kept, columns=list(TREND_COLUMNS))
+    return written
 
 
 def _isnan(v) -> bool:
     return isinstance(v, float) and math.isnan(v)
 
 
-__all__ = ["TrendOptions", "compute_trends", "iter_trends", "write_trends", "trend_schema", "TREND_COLUMNS"]
+__all__ = ["TrendOptions", "compute_trends", "iter_trends", "write_trends", "trend_schema", "TREND_COLUMNS",
+           "MemoryResiduals"]

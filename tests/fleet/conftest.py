@@ -26,3 +26,11 @@ def valid_fleet(tmp_path_factory):
     root = tmp_path_factory.mktemp("valid_fleet")
     write_fleet(root / "in", plan_fleet(n_units=2, n_tests=3, seed=5))
     return root / "in"
+
+
+@pytest.fixture(scope="session")
+def rich_fleet(tmp_path_factory):
+    """Multi-test units, a serial change, copies, a duplicate identity, malformed files, a reset event."""
+    from fleet_helpers import write_rich_fleet
+
+    return write_rich_fleet(tmp_path_factory.mktemp("rich_fleet"))

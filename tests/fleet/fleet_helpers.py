@@ -93,3 +93,30 @@ def write_malformed(folder: Path, test: dict) -> dict[str, Path]:
     p.write_bytes(blob[: len(blob) // 2])
     out["corrupt_gzip"] = p
     return out
+
+
+def write_rich_fleet(root: Path) -> dict:
+    """A fleet with every case the final phase treats: 4 installations × 5 yearly tests (one
+    wearing fast), a serial change (unit 0401 gets a new unit from 2024), three malformed
+    records, an exact copy of a yearly file, a record with another's identity and other
+    content, and a recalibration event for unit 0402 (events.csv).
+
+    Returns {"inputs": folder, "events": events.csv path, "tests": the plans}.
+    """
+    import shutil
+
+    tests = plan_fleet(n_units=4, n_tests=5, seed=21)
+    for t in tests:
+        if t["unit_id"] == "EPKS-0401/INS1" and t["test_date"] >= "2024-01-01":
+            t["serial"] = "TK3-009999"
+    inputs = root / "in"
+    files = write_fleet(inputs, tests, step_s=60.0)
+    write_malformed(inputs / "malformed", tests[0])
+    shutil.copy(files[1], inputs / "zz_copy.csv.gz")
+    other = dict(tests[2], seed=tests[2]["seed"] + 1)
+    record_frame(other, step_s=60.0).to_csv(inputs / "zz_dup_identity.csv", index=False, float_format="%.12g")
+    unit2 = [t for t in tests if t["unit_id"] == "EPKS-0402/INS1"]
+    events = root / "events.csv"
+    pd.DataFrame([{"unit_id": unit2[0]["unit_id"], "date": unit2[2]["test_date"], "event": "recalibration"}]).to_csv(
+        events, index=False)
+    return {"inputs": inputs, "events": events, "tests": tests}
