@@ -456,6 +456,8 @@ def class_endpoint_kernel(a, y, m, gram, cc, f_max, r_start, z_ref, lo, hi, live
     w = np.empty(n)
     z = np.empty(n)
     r = np.empty(rows)
+    v = np.empty(rows)
+    sel = np.empty(rows, np.int64)
     for _ in range(max_rounds):
         n_out = 0
         const = 0.0
@@ -466,21 +468,24 @@ def class_endpoint_kernel(a, y, m, gram, cc, f_max, r_start, z_ref, lo, hi, live
             else:
                 const += y[i] * y[i]
         from_outliers = 2 * n_out <= rows
-        for p in range(n):
-            for q in range(n):
-                h[p, q] = gram[p, q] if from_outliers else 0.0
-        for p in range(n):
-            b[p] = 0.0
+        # Ã is in Fortran order (RobustSystem): the loops below run down its columns.
+        ns = 0                              # the rows that H removes (outliers) or adds (inliers)
         for i in range(rows):
-            v = m * sgn[i] if out[i] else y[i]
-            for p in range(n):
-                b[p] += a[i, p] * v
-            if out[i] == from_outliers:     # the rows that H adds (inliers) or removes (outliers)
-                sign_h = -1.0 if from_outliers else 1.0
-                for p in range(n):
-                    aip = sign_h * a[i, p]
-                    for q in range(p, n):
-                        h[p, q] += aip * a[i, q]
+            v[i] = m * sgn[i] if out[i] else y[i]
+            if out[i] == from_outliers:
+                sel[ns] = i
+                ns += 1
+        sign_h = -1.0 if from_outliers else 1.0
+        for p in range(n):
+            t = 0.0
+            for i in range(rows):
+                t += a[i, p] * v[i]
+            b[p] = t
+            for q in range(p, n):
+                t = 0.0
+                for s in range(ns):
+                    t += a[sel[s], p] * a[sel[s], q]
+                h[p, q] = (gram[p, q] if from_outliers else 0.0) + sign_h * t
         for p in range(n):
             for q in range(p):
                 h[p, q] = h[q, p]
@@ -511,12 +516,15 @@ def class_endpoint_kernel(a, y, m, gram, cc, f_max, r_start, z_ref, lo, hi, live
             z[j] = z_c[j] + tau * w[j]
             if z[j] < lo[j] or z[j] > hi[j]:
                 return False, z, r, 0.0
+        for i in range(rows):
+            r[i] = y[i]
+        for p in range(n):
+            zp = z[p]
+            for i in range(rows):
+                r[i] -= a[i, p] * zp
         same = True
         for i in range(rows):
-            t = y[i]
-            for p in range(n):
-                t -= a[i, p] * z[p]
-            r[i] = t
+            t = r[i]
             o = abs(t) > m
             s = np.sign(t)
             if o != out[i] or (o and s != sgn[i]):
