@@ -58,7 +58,7 @@ from pathlib import Path
 
 from faultiso._version import __version__
 from faultiso.errors import FaultisoError
-from faultiso.fleet.store import MANIFEST_SCHEMA, AuditStore, atomic_path, atomic_write_text
+from faultiso.fleet.store import MANIFEST_SCHEMA, AuditStore, ParquetRows, atomic_path, atomic_write_text
 
 #: File names an input folder contributes (decided by name; the reader checks content).
 DATA_SUFFIXES = (".csv", ".csv.gz", ".parquet")
@@ -714,14 +714,12 @@ def _write_tables_in(stack, store: AuditStore, rows: _RowSpill, diagnosed, param
     import shutil
     import tempfile
 
-    import pyarrow as pa
     import pyarrow.parquet as pq
 
     from faultiso.fleet.results import flatten, schema
 
     sch = schema(params, groups, units, tolerances).with_metadata({
         b"faultiso.schema": b"faultiso.audit.results/1", b"faultiso.version": __version__.encode()})
-    names = sch.names
     tally = {"records": 0, "copies": 0, "verdicts": {v: 0 for v in ("PASS", "FAIL", "INCONCLUSIVE", "INVALID")},
              "crashed": 0, "timeout": 0, "duplicates": 0}
     verdicts = tally["verdicts"]
@@ -739,14 +737,7 @@ def _write_tables_in(stack, store: AuditStore, rows: _RowSpill, diagnosed, param
                    "code", "message"])
     with atomic_path(store.path("results.parquet")) as tmp:
         with pq.ParquetWriter(tmp, sch, compression="zstd") as writer:
-            batch: list[dict] = []
-
-            def flush():
-                cols = {n: [r.get(n) for r in batch] for n in names}
-                writer.write_table(pa.Table.from_pydict(cols, schema=sch))
-                batch.clear()
-
-            wrote = False
+            out = ParquetRows(writer, sch, ROW_GROUP)
             for e in rows:
                 m = e.meta
                 where = [e.key, m["source_file"], "" if m["source_row"] is None else m["source_row"],
@@ -771,12 +762,8 @@ def _write_tables_in(stack, store: AuditStore, rows: _RowSpill, diagnosed, param
                     tally["timeout"] += m.get("failure") == "timeout"
                     errs.writerow([*where, m["error_code"], m["error"]])
                     d = None
-                batch.append(flatten(m, d, params, groups))
-                if len(batch) >= ROW_GROUP:
-                    flush()
-                    wrote = True
-            if batch or not wrote:
-                flush()
+                out.add(flatten(m, d, params, groups))
+            out.close()
     for name, part in csv_parts.items():
         part.seek(0)
         with atomic_path(store.path(name)) as tmp, open(tmp, "w", encoding="utf-8", newline="") as fh:

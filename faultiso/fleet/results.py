@@ -135,17 +135,21 @@ def flatten(meta: dict, diagnosis: dict | None, parameters: list[str], groups: l
     return row
 
 
-def iter_chunks(path, columns=None):
-    """results.parquet a row group at a time, as DataFrames (``columns``: None for all).
+#: Rows per DataFrame when results.parquet is read back (:func:`iter_chunks`).
+CHUNK_ROWS = 500
 
-    A row group holds at most ``faultiso.fleet.audit.ROW_GROUP`` rows, so what this holds
-    does not grow with the fleet; the final phase of an audit reads the file only this way.
+
+def iter_chunks(path, columns=None):
+    """results.parquet :data:`CHUNK_ROWS` rows at a time, as DataFrames (``columns``: None for all).
+
+    What this holds does not grow with the fleet (one batch, and the compressed pages of
+    one row group); the final phase of an audit reads the file only this way.
     """
     import pyarrow.parquet as pq
 
     with pq.ParquetFile(path) as f:
-        for i in range(f.num_row_groups):
-            yield f.read_row_group(i, columns=columns).to_pandas()
+        for batch in f.iter_batches(batch_size=CHUNK_ROWS, columns=columns):
+            yield batch.to_pandas()
 
 
 def column_names(path) -> list[str]:

@@ -113,6 +113,72 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     _kill_hook("after_replace")
 
 
+#: Rows held as Python objects before they become an Arrow record batch (ParquetRows).
+BATCH_ROWS = 500
+
+
+class ParquetRows:
+    """Row dicts into an open ``pyarrow.parquet.ParquetWriter``, as they come.
+
+    Every :data:`BATCH_ROWS` rows become an Arrow record batch (compact columns), and every
+    ``row_group`` rows a row group of the file: what is held is at most one batch of rows
+    as Python objects and one row group as Arrow arrays, whatever the number of rows.  A
+    row group built from several batches is written as one built from one table would be.
+
+    Parameters
+    ----------
+    writer : pyarrow.parquet.ParquetWriter
+    schema : pyarrow.Schema — the file's schema (rows may lack columns: null)
+    row_group : int — rows per row group
+    value : callable or None — applied to every value before it is written (e.g. NaN → None)
+    """
+
+    def __init__(self, writer, schema, row_group: int, value=None):
+        self._writer = writer
+        self._schema = schema
+        self._row_group = row_group
+        self._value = value
+        self._rows: list = []
+        self._batches: list = []
+        self._in_group = 0
+        self.written = 0
+
+    def __repr__(self) -> str:
+        return f"<ParquetRows {self.written} rows written>"
+
+    def add(self, row: dict) -> None:
+        self._rows.append(row)
+        self._in_group += 1
+        if len(self._rows) >= BATCH_ROWS or self._in_group >= self._row_group:
+            self._batch()
+        if self._in_group >= self._row_group:
+            self._flush()
+
+    def _batch(self) -> None:
+        import pyarrow as pa
+
+        value = self._value
+        cols = {n: [r.get(n) for r in self._rows] if value is None else [value(r.get(n)) for r in self._rows]
+                for n in self._schema.names}
+        self._batches.append(pa.RecordBatch.from_pydict(cols, schema=self._schema))
+        self._rows.clear()
+
+    def _flush(self) -> None:
+        import pyarrow as pa
+
+        self._writer.write_table(pa.Table.from_batches(self._batches, schema=self._schema))
+        self.written += self._in_group
+        self._batches.clear()
+        self._in_group = 0
+
+    def close(self) -> None:
+        """Write the last row group (an empty one when no row came at all, so the file has its schema)."""
+        if self._rows or not self.written:
+            self._batch()
+        if self._batches and (self._in_group or not self.written):
+            self._flush()
+
+
 class AuditStore:
     """The files of one audit directory.
 
@@ -208,5 +274,5 @@ class AuditStore:
         return self.root / name
 
 
-__all__ = ["AuditStore", "atomic_write_bytes", "atomic_write_text", "atomic_path", "FINAL_OUTPUTS",
+__all__ = ["AuditStore", "ParquetRows", "atomic_write_bytes", "atomic_write_text", "atomic_path", "FINAL_OUTPUTS",
            "MANIFEST", "MANIFEST_SCHEMA", "KILL_HOOK_ENV"]

@@ -566,33 +566,19 @@ def write_trends(path, trends) -> int:
     int — rows written
     """
     import pandas as pd
-    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from faultiso.fleet.store import atomic_path
+    from faultiso.fleet.store import ParquetRows, atomic_path
 
     sch = trend_schema()
     rows_iter = trends.to_dict("records") if isinstance(trends, pd.DataFrame) else trends
-    written = 0
     with atomic_path(path) as tmp:
         with pq.ParquetWriter(tmp, sch, compression="zstd") as writer:
-            batch: list = []
-
-            def flush():
-                cols = {n: [None if _isnan(r[n]) else r[n] for r in batch] for n in sch.names}
-                writer.write_table(pa.Table.from_pydict(cols, schema=sch))
-                batch.clear()
-
-            wrote = False
+            out = ParquetRows(writer, sch, ROW_GROUP, value=lambda v: None if _isnan(v) else v)
             for row in rows_iter:
-                batch.append(row)
-                written += 1
-                if len(batch) >= ROW_GROUP:
-                    flush()
-                    wrote = True
-            if batch or not wrote:
-                flush()
-    return written
+                out.add(row)
+            out.close()
+    return out.written
 
 
 def _isnan(v) -> bool:

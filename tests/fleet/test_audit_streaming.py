@@ -2,8 +2,9 @@
 
 One audit of a fleet with every case the final phase treats (several tests per unit, a
 serial change, copies, a duplicate identity, malformed records, a reset event), run with
-tiny chunks: results.parquet in row groups of 3 rows, unit blocks of about 4 rows.  The
-test checks that the final phase reads nothing bigger, never the whole table, and that
+tiny chunks: rows written in batches of 2, results.parquet in row groups of 3 rows, read
+back 4 rows at a time, unit blocks of about 4 rows.  The test checks that the final phase
+reads nothing bigger, never the whole table, and that
 its trends, summary and histograms equal those of the whole-table computation
 (reference_final_phase.py, the way the audit computed them before it streamed).
 """
@@ -18,12 +19,13 @@ import pytest
 from reference_final_phase import reference_histograms, reference_summary, reference_trends
 
 from faultiso.fleet import audit as audit_mod
-from faultiso.fleet import by_unit, results
+from faultiso.fleet import by_unit, results, store
 from faultiso.fleet.audit import run_audit
 from faultiso.fleet.trends import TrendOptions, write_trends
 from faultiso.verdict.profiles import load_profile
 
 ROWS_PER_GROUP = 3
+CHUNK_ROWS = 4
 BLOCK_ROWS = 4
 HORIZON_DAYS = 900.0
 
@@ -49,6 +51,8 @@ def streamed(rich_fleet, tmp_path_factory):
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(audit_mod, "ROW_GROUP", ROWS_PER_GROUP)
+        mp.setattr(store, "BATCH_ROWS", 2)
+        mp.setattr(results, "CHUNK_ROWS", CHUNK_ROWS)
         mp.setattr(by_unit, "BLOCK_ROWS", BLOCK_ROWS)
         mp.setattr(results, "iter_chunks", iter_chunks)
         mp.setattr(by_unit.UnitIndex, "_block", block)
@@ -74,10 +78,10 @@ def _tables(out):
 def test_the_final_phase_reads_results_in_bounded_chunks(streamed):
     out, sizes, res = streamed
     assert res.counts["records"] == 24 and res.counts["INVALID"] == 3 and res.counts["copies"] == 4
-    f = pq.ParquetFile(out / "results.parquet")
-    assert f.num_row_groups == 8 and max(f.metadata.row_group(i).num_rows for i in range(8)) == ROWS_PER_GROUP
-    # every read of results.parquet was a row group: the counts and index pass, and the two histogram passes
-    assert sizes["chunks"] and max(sizes["chunks"]) <= ROWS_PER_GROUP
+    f = pq.ParquetFile(out / "results.parquet")  # row groups of 3 rows, each made of batches of 2
+    assert [f.metadata.row_group(i).num_rows for i in range(f.num_row_groups)] == [ROWS_PER_GROUP] * 8
+    # every read of results.parquet was CHUNK_ROWS rows: the counts and index pass, and the two histogram passes
+    assert sizes["chunks"] and max(sizes["chunks"]) == CHUNK_ROWS
     assert sum(sizes["chunks"]) == 3 * 24
     # a block is BLOCK_ROWS rows cut back to a unit boundary, plus at most one unit carried over (≤ 5 tests)
     assert sizes["blocks"] and max(sizes["blocks"]) <= BLOCK_ROWS + 5 - 1
@@ -111,7 +115,7 @@ def test_streamed_summary_equals_the_whole_table_computation(streamed):
     assert json.dumps(ref, indent=2, sort_keys=True, default=str) + "\n" == (out / "summary.json").read_text()
 
 
-def test_streamed_histograms_equal_whole_table_histograms(streamed):
+def test_streamed_histograms_equal_whole_table_histograms(streamed, monkeypatch):
     from numpy.testing import assert_array_equal
 
     from faultiso.fleet.report import EstimateHistograms
@@ -120,7 +124,8 @@ def test_streamed_histograms_equal_whole_table_histograms(streamed):
     path = out / "results.parquet"
     profile = load_profile("totem3000")
     hists = EstimateHistograms(results.column_names(path), profile)
-    hists.scan(lambda: results.iter_chunks(path, hists.columns()))  # row groups of 3 rows
+    monkeypatch.setattr(results, "CHUNK_ROWS", 5)
+    hists.scan(lambda: results.iter_chunks(path, hists.columns()))  # 5 rows at a time
     ref = reference_histograms(pd.read_parquet(path), profile)
     assert set(hists.counts) == set(ref) and len(ref) >= 6
     for name, (counts, edges) in ref.items():
