@@ -26,6 +26,7 @@ import numpy as np
 
 
 def _jit(fn):
+    """numba.njit with the on-disk cache; without it where no cache directory is writable."""
     try:
         return numba.njit(cache=True, nogil=True)(fn)
     except RuntimeError:  # numba finds no writable cache location: compile in each process
