@@ -138,6 +138,17 @@ def _least_norm_solve(a, rhs, x, rcond):
 
 
 @_jit
+def _indices(mask, want, idx):
+    """Write into idx the i with mask[i] == want, in order; returns how many."""
+    k = 0
+    for i in range(mask.size):
+        if mask[i] == want:
+            idx[k] = i
+            k += 1
+    return k
+
+
+@_jit
 def _solve_block(h, idx, k, rhs, x):
     """Solve h[idx, idx] x = rhs for the first k indices: Cholesky, else least norm.
 
@@ -194,11 +205,7 @@ def box_qp_kernel(h, b, lo, hi, z0, max_iter, warm):
     if not warm:
         # The unconstrained minimiser over the live coordinates, clipped: a better start
         # when its objective is lower.
-        k = 0
-        for i in range(n):
-            if not pinned[i]:
-                idx[k] = i
-                k += 1
+        k = _indices(pinned, False, idx)
         if k > 0:
             for p in range(k):
                 t = b[idx[p]]
@@ -235,11 +242,7 @@ def box_qp_kernel(h, b, lo, hi, z0, max_iter, warm):
             g[i] = t
         ray = False
         if not stationary:
-            k = 0
-            for i in range(n):
-                if not fixed[i]:
-                    idx[k] = i
-                    k += 1
+            k = _indices(fixed, False, idx)
             for i in range(n):
                 d[i] = 0.0
             if k > 0:
@@ -444,11 +447,7 @@ def class_endpoint_kernel(a, y, m, gram, cc, f_max, r_start, z_ref, lo, hi, live
         out[i] = abs(r_start[i]) > m
         sgn[i] = np.sign(r_start[i])
     idx = np.empty(n, np.int64)
-    nl = 0
-    for j in range(n):
-        if live[j]:
-            idx[nl] = j
-            nl += 1
+    nl = _indices(live, True, idx)
     h = np.empty((n, n))
     b = np.empty(n)
     rhs = np.empty(nl)

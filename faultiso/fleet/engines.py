@@ -137,9 +137,7 @@ def _fault_hook(record, reading: bool = False) -> None:
         if (action == "read_crash") != reading:
             continue
         if record.unit_id in units.split(","):
-            if action == "read_crash":
-                os._exit(13)
-            if action == "crash":
+            if action in ("crash", "read_crash"):
                 os._exit(13)
             if action == "hang":
                 while True:

@@ -15,6 +15,22 @@ from faultiso.estimate import newton, problem
 from faultiso.estimate.system import RobustSystem, huber
 
 
+def _assert_box_qp_matches_bvls(a, box, rng):
+    """box_qp on ‖a z − y‖² over a random box of half-width ~box, cold and warm, reaches
+    scipy's BVLS optimum (the reference) and stays in the box."""
+    n = a.shape[1]
+    y = rng.normal(size=a.shape[0]) * 5.0
+    lo = -box * rng.uniform(0.5, 1.5, n)
+    hi = box * rng.uniform(0.5, 1.5, n)
+    ref = lsq_linear(a, y, bounds=(lo, hi), method="bvls", tol=1e-14)
+    f_ref = np.sum((a @ ref.x - y) ** 2)
+    for warm in (False, True):
+        z = newton.box_qp(a.T @ a, a.T @ y, lo, hi, rng.uniform(lo, hi), warm=warm)
+        assert np.all(z >= lo) and np.all(z <= hi)
+        f = np.sum((a @ z - y) ** 2)
+        assert f <= f_ref + 1e-9 * (1.0 + f_ref)
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 100_000), st.integers(1, 12), st.booleans(), st.floats(0.05, 3.0),
        st.one_of(st.none(), st.floats(-4.5, -2.0)))
@@ -26,16 +42,7 @@ def test_box_qp_matches_bounded_least_squares(seed, n, dead_column, box, colline
         a[:, 2] = a[:, 1] * rng.uniform(0.5, 2.0) + rng.normal(size=a.shape[0]) * 10.0**collinear_log10
     if dead_column:
         a[:, 0] = 0.0                                      # an unobservable parameter
-    y = rng.normal(size=a.shape[0]) * 5.0
-    lo = -box * rng.uniform(0.5, 1.5, n)
-    hi = box * rng.uniform(0.5, 1.5, n)
-    ref = lsq_linear(a, y, bounds=(lo, hi), method="bvls", tol=1e-14)
-    f_ref = np.sum((a @ ref.x - y) ** 2)
-    for warm in (False, True):
-        z = newton.box_qp(a.T @ a, a.T @ y, lo, hi, rng.uniform(lo, hi), warm=warm)
-        assert np.all(z >= lo) and np.all(z <= hi)
-        f = np.sum((a @ z - y) ** 2)
-        assert f <= f_ref + 1e-9 * (1.0 + f_ref)
+    _assert_box_qp_matches_bvls(a, box, rng)
 
 
 @settings(max_examples=40, deadline=None)
@@ -48,16 +55,7 @@ def test_box_qp_with_exactly_collinear_columns_matches_bounded_least_squares(see
     a = rng.normal(size=(3 * n + 2, n)) * rng.uniform(0.1, 10.0, n)
     for k in range(1, min(copies, n - 1) + 1):
         a[:, k] = a[:, 0] * rng.choice([-2.0, -1.0, 0.5, 1.0, 3.0])
-    y = rng.normal(size=a.shape[0]) * 5.0
-    lo = -box * rng.uniform(0.5, 1.5, n)
-    hi = box * rng.uniform(0.5, 1.5, n)
-    ref = lsq_linear(a, y, bounds=(lo, hi), method="bvls", tol=1e-14)
-    f_ref = np.sum((a @ ref.x - y) ** 2)
-    for warm in (False, True):
-        z = newton.box_qp(a.T @ a, a.T @ y, lo, hi, rng.uniform(lo, hi), warm=warm)
-        assert np.all(z >= lo) and np.all(z <= hi)
-        f = np.sum((a @ z - y) ** 2)
-        assert f <= f_ref + 1e-9 * (1.0 + f_ref)
+    _assert_box_qp_matches_bvls(a, box, rng)
 
 
 def test_least_norm_solve_matches_numpy_lstsq():
