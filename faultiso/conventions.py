@@ -146,7 +146,7 @@ def euler_from_dcm_nb(dcm_nb: np.ndarray) -> tuple[float, float, float]:
     return float(heading), float(pitch), float(roll)
 
 
-def euler_error_to_tilt_n(heading_rad: float, pitch_rad: float) -> np.ndarray:
+def euler_error_to_tilt_n(heading_rad, pitch_rad) -> np.ndarray:
     """Matrix E mapping Euler-angle errors (roll, pitch, heading) [rad] to the
     small attitude-error vector ψ_n [rad] in NED.
 
@@ -156,9 +156,16 @@ def euler_error_to_tilt_n(heading_rad: float, pitch_rad: float) -> np.ndarray:
     rule applied to the three elementary rotations; see docs/theory.md).  The columns of E are those three axes,
     in the order (roll, pitch, heading).  Roll and pitch are independent of the
     roll angle itself.
+
+    Written out (the products of :func:`rot_z` and :func:`rot_y` with the unit axes):
+    Rz(ψ) Ry(θ) x̂ = (cos ψ cos θ, sin ψ cos θ, −sin θ) and Rz(ψ) ŷ = (−sin ψ, cos ψ, 0).
+    ``heading_rad`` and ``pitch_rad`` may be arrays of one shape S: the result then has
+    shape S + (3, 3), one E per element (a moving table's sub-steps build thousands).
     """
-    rz = rot_z(heading_rad)
-    x_axis = rz @ rot_y(pitch_rad) @ np.array([1.0, 0.0, 0.0])
-    y_axis = rz @ np.array([0.0, 1.0, 0.0])
-    z_axis = np.array([0.0, 0.0, 1.0])
-    return np.column_stack([x_axis, y_axis, z_axis])
+    psi, theta = np.broadcast_arrays(np.asarray(heading_rad, dtype=float), np.asarray(pitch_rad, dtype=float))
+    cp, sp, ct, st = np.cos(psi), np.sin(psi), np.cos(theta), np.sin(theta)
+    e = np.zeros(psi.shape + (3, 3))
+    e[..., 0, 0], e[..., 1, 0], e[..., 2, 0] = cp * ct, sp * ct, -st
+    e[..., 0, 1], e[..., 1, 1] = -sp, cp
+    e[..., 2, 2] = 1.0
+    return e

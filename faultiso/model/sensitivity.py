@@ -293,11 +293,11 @@ def run_segments(run: Run, mechanization: str, lat_rad: float, alt_m: float = 0.
     w_n = EARTH_RATE_RADPS * np.array([np.cos(lat_rad), 0.0, -np.sin(lat_rad)])
     f_p = np.einsum("kji,j->ki", dcm_mid, f_n)
     w_p = np.einsum("kji,j->ki", dcm_mid, w_n) + rates
+    e_tilt = euler_error_to_tilt_n(heading_pitch[:, 0] * DEG, heading_pitch[:, 1] * DEG)
     for k in range(len(e0)):
         starts.append(float(e0[k]))
         poses.append(_families.Pose(dcm_np=dcm_mid[k], f_p_mps2=f_p[k], omega_p_radps=w_p[k],
-                                    euler_to_tilt_n=euler_error_to_tilt_n(heading_pitch[k, 0] * DEG,
-                                                                          heading_pitch[k, 1] * DEG)))
+                                    euler_to_tilt_n=e_tilt[k]))
     # After the track: its last attitude (that of the position then in force), until any
     # later position.
     starts.append(track.end_s)
@@ -534,7 +534,7 @@ def _channel_rows(run: Run, run_cols: np.ndarray, channel: str, at: dict) -> np.
         on_track = (t >= run.track.start_s) & (t <= run.track.end_s)
         if on_track.any():
             rph = run.track.at(t[on_track])
-            inv = np.linalg.inv(np.array([euler_error_to_tilt_n(h * DEG, p * DEG) for _, p, h in rph]))
+            inv = np.linalg.inv(euler_error_to_tilt_n(rph[:, 2] * DEG, rph[:, 1] * DEG))
             out[on_track] = np.einsum("mj,mjp->mp", inv[:, axis, :], run_cols[on_track][:, psi, :])
     for k, pos in enumerate(run.positions):
         mask = (pos_idx == k) & ~on_track
