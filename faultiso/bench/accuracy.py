@@ -91,20 +91,30 @@ def fault_analysis(entry: dict, record, profile) -> dict:
     its group partner masks (|g| within ±Σ|wᵢ|) is then not detectable: no data can tell
     it from two in-tolerance members.
 
+    The model is the diagnosis's own (``Profile.fit_parameters``): a profile's nuisance
+    families are in it, each within its bound, and a group may hold nuisances (one judged
+    parameter with the nuisances it cannot be told from is a group too).  A nuisance member
+    adds its |wᵢ| to the span, since a nuisance at its bound never makes a FAIL
+    (docs/method.md §10), and nothing to g: its drawn value is not mapped onto the fit's
+    convention (the accelerometer misalignments of a truth with six map onto three and a
+    rotation), so g is that of the judged members.  A fault that a nuisance within its bound
+    can imitate is therefore not detectable, as it is not for the verdict.
+
     Returns a dict with ``groups`` (lists of names), ``group_weights``, ``unobservable``,
     and per fault ``value``, ``tol``, ``tol_units``, ``excess_tol``, ``se_tol`` (None when
     unobservable), ``detectable`` and, for a group member, ``group``, ``combination_tol``
     and ``span_tol``.
     """
-    from faultiso.model.sensitivity import default_parameters, sensitivity_matrix
+    from faultiso.model.sensitivity import sensitivity_matrix
 
     channels = tuple(c for c in ("vn", "ve") if c in record.channels)
-    params = default_parameters(record.protocol, profile.run_level_alignment)
+    params = profile.fit_parameters(record.protocol)
     sens = sensitivity_matrix(record.protocol, params, channels)
     q = float(entry.get("quantization_mps") or 0.0)
     sigma = math.sqrt(float(entry.get("noise_mps", 0.0)) ** 2 + q * q / 12.0) or 1e-3
     an = _identifiability_under(profile, sens, sigma)
     tol = dict(profile.tolerances)
+    nuisance = {p for p in params if profile.role_of(p) == "nuisance"}
     true_tol = {p: float(v["value"]) / tol[p] for p, v in entry.get("values", {}).items() if p in tol}
     faults = {}
     for p in entry.get("faults", []):
@@ -114,7 +124,8 @@ def fault_analysis(entry: dict, record, profile) -> dict:
         if p in an.unobservable:
             excess, se = abs(value) / tol[p] - 1.0, math.inf
         elif g is not None:
-            combo = sum(w * true_tol.get(m, 0.0) for m, w in zip(g.members, g.weights, strict=True))
+            combo = sum(w * true_tol.get(m, 0.0) for m, w in zip(g.members, g.weights, strict=True)
+                        if m not in nuisance)
             span = sum(abs(w) for w in g.weights)
             excess, se = abs(combo) - span, g.combination_se_tol
             info.update(group=g.name, combination_tol=combo, span_tol=span)
@@ -135,15 +146,17 @@ def _identifiability_under(profile, sens, sigma_mps: float):
 
     from faultiso.model.identifiability import identifiability, tolerance_vector
     from faultiso.model.stochastic import whiten
-    from faultiso.verdict.diagnosis import process_noise_of
+    from faultiso.verdict.diagnosis import engine_settings
 
-    tol = dict(profile.tolerances)
-    noise = process_noise_of(profile)
+    # The diagnosis's scales: tolerances, and each nuisance's bound (it spans ±1).
+    settings = engine_settings(profile, sens.parameters)
+    tol, bounds, noise = dict(settings.tolerances), dict(settings.bounds), settings.process_noise
     if noise.is_zero:
-        return identifiability(sens, tol, {c: sigma_mps for c in sens.channels}, bounds=dict(profile.bounds))
+        return identifiability(sens, tol, {c: sigma_mps for c in sens.channels}, bounds=bounds,
+                               nuisances=settings.nuisances)
     scaled = sens.matrix * tolerance_vector(sens.parameters, tol)[None, :]
     w = whiten(sens, scaled, np.full(len(sens.row_run), sigma_mps**2), noise).columns
-    return identifiability(sens, tol, 1.0, gram=w.T @ w, bounds=dict(profile.bounds))
+    return identifiability(sens, tol, 1.0, gram=w.T @ w, bounds=bounds, nuisances=settings.nuisances)
 
 
 def _faultiso_outcome(diagnoser, record) -> dict:

@@ -75,3 +75,31 @@ def test_page_section_lists_the_failing_records():
 def test_a_result_of_another_set_is_refused(raw, message):
     with pytest.raises(ValueError, match=message):
         rea.summarize(raw)
+
+
+def test_a_fault_a_nuisance_within_its_bound_can_imitate_is_not_detectable():
+    """R-0039 of the shipped realistic set (python-ins, a 180° turn at 5 deg/s mid-run):
+    accelerometer Y bias at −1.52 tolerance units.  The turn flips the bias's effect in the
+    navigation frame, and a gyro Y misalignment toward Z within its 150 µrad bound tilts
+    the platform by m × π ≈ 0.47 mrad in the turn: the two jumps look alike.  With the
+    nuisance families in the model (the diagnosis's), the fault is not detectable; with the
+    nine alone it is."""
+    import json
+    from pathlib import Path
+
+    from faultiso.bench.accuracy import fault_analysis
+    from faultiso.records import read_record
+    from faultiso.verdict.profiles import load_profile
+
+    root = Path(__file__).resolve().parents[2] / "datasets" / "benchmark" / "realistic"
+    entry = next(r for r in json.loads((root / "truth.json").read_text())["records"]
+                 if r["file"] == "records/R-0039.csv.gz")
+    record = read_record(root / entry["file"])
+    profile = load_profile("totem3000")
+    with_nuisances = fault_analysis(entry, record, profile)["faults"]["accel_bias_y"]
+    nine_only = fault_analysis(entry, record, profile.nine_only())["faults"]["accel_bias_y"]
+    assert nine_only["detectable"] and "group" not in nine_only
+    assert not with_nuisances["detectable"]
+    assert with_nuisances["group"] == "accel_bias_y+roll_alignment"
+    # The span counts the nuisance members at their bounds: more than the judged members give.
+    assert with_nuisances["span_tol"] > abs(with_nuisances["combination_tol"]) + 0.5
