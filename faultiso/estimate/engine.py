@@ -34,6 +34,7 @@ from faultiso.estimate.intervals import Interval, profile_intervals
 from faultiso.estimate.isolate import RawFinding, exact_min, isolate
 from faultiso.estimate.newton import FrozenModel, newton_polish, solve_psd
 from faultiso.estimate.noise import NoiseEstimate, estimate_noise_rows
+from faultiso.estimate.noise_levels import NoiseLevels, estimate_levels
 from faultiso.estimate.problem import Attempt, LadderExhausted, compare_min, fit
 from faultiso.estimate.system import RobustSystem
 from faultiso.model.identifiability import Identifiability, identifiability, tolerance_vector
@@ -80,6 +81,9 @@ class EngineSettings:
     noise_floors : dict — smallest σ per channel [SI]
     process_noise : ProcessNoise — the unit's process noises (faultiso.model.stochastic); with
         any of them non-zero each run is whitened with its coloured-noise covariance
+    level_range : (float, float) or None — the process-noise levels are estimated by REML
+        within this range × the datasheet (faultiso.estimate.noise_levels); None: the
+        datasheet's levels as they are
     nuisances : frozenset of str — parameters fitted within their physical bound but never
         judged (docs/method.md §10): ``tolerances`` and ``bounds`` give each its bound, so
         that it spans ±1 in the scaled system, in the tolerance test's box as in the fit's;
@@ -100,6 +104,7 @@ class EngineSettings:
     route: str = "gram"
     process_noise: ProcessNoise = NO_PROCESS_NOISE
     nuisances: frozenset = frozenset()
+    level_range: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -135,6 +140,7 @@ class EngineResult:
     estimate_basis: str = "full"
     process_noise: ProcessNoise = NO_PROCESS_NOISE  # the coloured-noise model the runs were whitened with
     nuisances: frozenset = frozenset()              # fitted within their bounds, never judged
+    noise_levels: NoiseLevels | None = None         # the REML levels × datasheet, when estimated
 
     @property
     def fail(self) -> bool:
@@ -319,9 +325,16 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
     screened = _screen_glitches(y, sig, y_smooth, groups) if coloured else np.zeros(len(y), dtype=bool)
     # The one pass over the data: Ã, ỹ and the Gram form ÃᵀÃ, Ãᵀỹ.  White noise: rows scaled
     # by 1/σ.  Coloured noise: each run whitened by its covariance Σ_k = B_k Q B_kᵀ + R_k.
+    # The process-noise levels may be estimated first (REML within the profile's range), on
+    # the same screened rows; the pass at the estimate is the one the fit uses.
+    process_noise, levels = settings.process_noise, None
     if coloured:
-        w = whiten(sens, np.column_stack([sens.matrix * tol[None, :], y]), sig**2, settings.process_noise,
-                   skip_rows=screened)
+        cols = np.column_stack([sens.matrix * tol[None, :], y])
+        if settings.level_range is not None:
+            levels, w = estimate_levels(sens, cols, sig**2, process_noise, settings.level_range, skip_rows=screened)
+            process_noise = levels.process_noise
+        else:
+            w = whiten(sens, cols, sig**2, process_noise, skip_rows=screened)
         sysm = RobustSystem(w.columns[:, :n], w.columns[:, n], settings.huber_m)
     else:
         sysm = RobustSystem(sens.matrix * (tol[None, :] / sig[:, None]), y / sig, settings.huber_m)
@@ -466,12 +479,13 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
             z_best=best.z, f_best=f_best, f_tol=f_tol, delta=delta, dof_test=k_dirs,
             f_tol_exact=test.exact, z_estimate=z_est, estimate_basis=est_basis,
             intervals=intervals, group_intervals=group_intervals, findings=findings, l1_selected=selected,
-            process_noise=settings.process_noise, nuisances=frozenset(nuisance),
+            process_noise=process_noise, nuisances=frozenset(nuisance), noise_levels=levels,
             quality=quality, residual_si=residual_si,
             outlier_rows=np.nonzero((np.abs(r) > settings.huber_m) | screened)[0],
             trail=tuple(trail), solver_ok=True)
     except LadderExhausted as exc:
         trail += exc.trail
         return EngineResult(analysis=analysis, sigma_rows=sig0, z_best=None, f_best=None, f_tol=None,
-                            process_noise=settings.process_noise, nuisances=frozenset(settings.nuisances),
+                            process_noise=process_noise, nuisances=frozenset(settings.nuisances),
+                            noise_levels=levels,
                             residual_si=None, trail=tuple(trail), solver_ok=False, failure=str(exc), **empty)

@@ -417,6 +417,7 @@ def assemble(res: EngineResult, sens, record_meta: dict, profile, advice, input_
         "dispersion": None if q is None else q.dispersion,
         "noise_model": "white" if res.process_noise.is_zero else "coloured",
         "process_noise": None if res.process_noise.is_zero else res.process_noise.to_dict(),
+        "process_noise_levels": None if res.noise_levels is None else res.noise_levels.to_dict(),
         "output_quantum": quanta,
         "test_statistic": None if res.f_tol is None else float(res.f_tol - res.f_best),
         "test_threshold": float(res.delta),
@@ -667,6 +668,17 @@ def process_noise_of(profile):
     return noise
 
 
+def level_range_of(profile) -> tuple[float, float] | None:
+    """The range within which the diagnosis estimates the process-noise levels × the
+    datasheet (the ``[noise]`` table's ``level_range``), or None: no noise datasheet, or a
+    range of one point (the datasheet's levels as they are)."""
+    sheet = getattr(profile, "noise", None)
+    if sheet is None:
+        return None
+    lo, hi = sheet.level_range
+    return None if lo >= hi else (float(lo), float(hi))
+
+
 def engine_settings(profile, parameters, route: str = "gram") -> EngineSettings:
     """What the engine needs from ``profile`` for a fit of ``parameters`` (its
     ``fit_parameters``): tolerances, bounds, the noise model, and the nuisances, each
@@ -682,7 +694,7 @@ def engine_settings(profile, parameters, route: str = "gram") -> EngineSettings:
     return EngineSettings(tolerances=tolerances, bounds=bounds, confidence=p.confidence,
                           huber_m=p.huber_threshold, model_fidelity=p.model_fidelity,
                           fidelity_floor=p.fidelity_floor, noise_floors=floors, route=route,
-                          process_noise=process_noise_of(p), nuisances=nuisances)
+                          process_noise=process_noise_of(p), nuisances=nuisances, level_range=level_range_of(p))
 
 
 class Diagnoser:

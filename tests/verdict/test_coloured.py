@@ -59,7 +59,12 @@ def test_healthy_units_with_process_noise_never_fail(coloured, noisy_units):
         assert d.verdict in ("PASS", "INCONCLUSIVE"), d.summary()
         assert d.fit["misfit"] is False
         assert d.fit["noise_model"] == "coloured"
-        assert d.fit["process_noise"]["gyro_arw_deg_rth"] == pytest.approx(0.002)
+        # The levels are the REML estimate (the units were drawn at the datasheet's): the
+        # process noise reported is the datasheet's × the estimated level.
+        levels = d.fit["process_noise_levels"]
+        assert levels["method"] == "REML" and 0.7 <= levels["gyro"] <= 1.3 and "gyro" not in levels["at_bound"]
+        assert d.fit["process_noise"]["gyro_arw_deg_rth"] == pytest.approx(0.002 * levels["gyro"])
+        assert d.fit["process_noise"]["accel_vrw_ug_rthz"] == pytest.approx(10.0 * levels["accel"])
         white_fails += white.diagnose(df).verdict == "FAIL"
     assert white_fails >= 1
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import threading
 from importlib import resources
@@ -230,12 +231,23 @@ def test_shipped_records_validate_and_match_truth(name):
     d = check_schema(diagnose(str(root / f"{name}.csv")))
     if name.startswith("unobservable"):
         # Gyro X drift cannot be told from the gyro X→Z misalignment (a nuisance within its
-        # 150 µrad bound: 0.18 tolerance of drift) on a level table; with that, this unit's
-        # gyro X interval reaches past its tolerance, so the built-in profile cannot certify it.
-        # The white-noise model of the nine, the world the record was simulated in, PASSes it.
-        assert d.verdict == "INCONCLUSIVE" and not d.findings
+        # 150 µrad bound: 0.18 tolerance of drift) on a level table: its interval includes it.
+        # The record was simulated without process noise, and the REML levels go to the
+        # range's lower end (0.5 × the datasheet); at them the unit PASSes.  At the datasheet's
+        # levels as they are (level_range = [1, 1]) the gyro X interval reaches past its
+        # tolerance, and the verdict is INCONCLUSIVE.
+        assert d.verdict == "PASS" and not d.findings
+        levels = d.data["fit"]["process_noise_levels"]
+        assert levels["gyro"] == pytest.approx(0.5) and "gyro" in levels["at_bound"]
         gx = d.data["parameters"]["gyro_drift_x"]
-        assert gx["status"] == "undetermined" and gx["includes"] == ["gyro_misalignment_xz"]
+        assert gx["status"] == "within_tolerance" and gx["includes"] == ["gyro_misalignment_xz"]
+        from faultiso.verdict.profiles import load_profile
+
+        p = load_profile("totem3000")
+        pinned = dataclasses.replace(p, noise=dataclasses.replace(p.noise, level_range=(1.0, 1.0)))
+        d1 = Diagnoser(pinned).diagnose(str(root / f"{name}.csv"))
+        assert d1.verdict == "INCONCLUSIVE" and not d1.findings and d1.data["fit"]["process_noise_levels"] is None
+        assert d1.data["parameters"]["gyro_drift_x"]["status"] == "undetermined"
         assert Diagnoser(white_profile()).diagnose(str(root / f"{name}.csv")).verdict == "PASS"
     elif name.startswith("healthy"):
         assert d.verdict == "PASS"

@@ -1,0 +1,176 @@
+"""Maximum-likelihood levels of the process noises, within the profile's ``level_range``.
+
+A unit's datasheet gives the ceiling of its sensor noises; the unit on the table is
+usually quieter, sometimes noisier.  The diagnosis whitens each run with
+Σ_k(s) = B_k Q(s) B_kᵀ + R_k (faultiso.model.stochastic), where Q(s) is the datasheet's Q
+with every gyro term × s_g and every accelerometer term × s_a (ProcessNoise.scaled: the
+levels are 1σ values, so the variances scale with s²).  The two scalars are chosen by
+restricted maximum likelihood (REML; Patterson & Thompson 1971, Harville 1977), which
+accounts for the parameters fitted to the same data:
+
+    −2 log L_R(s) = log det Σ(s) + log det(Ã(s)ᵀ Ã(s)) + ‖ỹ(s) − Ã(s) x̂(s)‖² + const,
+
+with Ã(s) = L(s)⁻¹ A V and ỹ(s) = L(s)⁻¹ y the whitened system (V an orthonormal basis of
+the directions the record identifies, fixed across s so that every log det is over the
+same space) and x̂(s) its generalised least squares.  The plain likelihood would take the
+part of the noise the fitted parameters absorb as evidence of a quieter unit; REML does
+not.  log det Σ is the Kalman pass's Σ log s_t (the innovations' prediction-error
+decomposition: Schweppe 1965), so each evaluation is one whitening pass, O(m) per run.
+
+The search: the five points (0, 0), (±h, 0), (0, ±h) in (ln s_g, ln s_a) about the
+datasheet, h = ln √2, a separable parabola per axis through them, and one evaluation at
+its minimiser within the range; the best point evaluated is taken (six passes in all, the
+datasheet's among them).  Bus glitches were screened before (their rows are skipped), so
+a spike does not inflate the levels.  What the estimate cannot see: a level the record
+does not excite (an accelerometer walk on a record too short to show it) stays where the
+likelihood is flat, near the datasheet.
+
+Measured on python-ins units drawn at the datasheet's levels (tests/estimate/
+test_noise_levels.py, datasets/benchmark/realistic): the gyro level comes out at 0.8–1.0,
+and the accelerometer level at or near the range's lower end.  The reason for the
+second: the white σ is measured from third differences of the outputs
+(faultiso.estimate.noise), and the third difference of a velocity random walk of spectral
+density q holds 6 q h of variance per output step h (20 R of the white noise), so R
+already carries part of the VRW at coarse steps, and the likelihood credits the
+accelerometers less.  The total (R plus the process noise) is what the data show.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from faultiso.model.stochastic import ProcessNoise, Whitened, whiten
+
+#: Half-step of the search in ln(level): levels × 1/√2 and × √2 about the datasheet.
+LOG_STEP = 0.5 * math.log(2.0)
+#: Singular values of Ã below this share of the largest are left out of V [-]: the
+#: directions the record cannot identify (their log det would be noise).
+BASIS_RCOND = 1e-7
+
+
+@dataclass(frozen=True)
+class NoiseLevels:
+    """The estimated process-noise levels of one record.
+
+    Attributes
+    ----------
+    gyro, accel : float — the levels × the datasheet [-] (1σ values: ARW, rate random
+        walk and turn-on repeatability of the gyros × ``gyro``; VRW, bias walk and
+        turn-on of the accelerometers × ``accel``)
+    level_range : (float, float) — the range they were estimated within [-]
+    process_noise : ProcessNoise — the datasheet's levels so scaled [SI]
+    at_bound : tuple of str — "gyro" and/or "accel" where the estimate is at an end of
+        the range (the data would go further)
+    reml_gain : float — −2 log L_R at the datasheet minus at the estimate [-], ≥ 0: how
+        much better the estimated levels explain the record
+    evaluations : int — whitening passes spent
+    """
+
+    gyro: float
+    accel: float
+    level_range: tuple[float, float]
+    process_noise: ProcessNoise
+    at_bound: tuple[str, ...]
+    reml_gain: float
+    evaluations: int
+
+    def to_dict(self) -> dict:
+        """JSON-ready, as in a diagnosis's ``fit.process_noise_levels``."""
+        return {"method": "REML", "gyro": self.gyro, "accel": self.accel,
+                "level_range": list(self.level_range), "at_bound": list(self.at_bound),
+                "reml_gain": self.reml_gain, "evaluations": self.evaluations}
+
+
+def _reml(w: Whitened, n: int, basis: np.ndarray) -> float:
+    """−2 log L_R (without its constant) of a whitened [A | y] (``n`` columns of A)."""
+    a = w.columns[:, :n] @ basis
+    y = w.columns[:, n]
+    q, r = np.linalg.qr(a)
+    d = np.abs(np.diag(r))
+    if np.any(d <= 0.0) or not np.all(np.isfinite(d)):
+        return math.inf
+    qty = q.T @ y
+    rss = float(y @ y - qty @ qty)
+    return float(w.log_det + 2.0 * np.sum(np.log(d)) + max(rss, 0.0))
+
+
+def estimate_levels(sens, columns: np.ndarray, r_var_rows: np.ndarray, noise: ProcessNoise,
+                    level_range: tuple[float, float], skip_rows: np.ndarray | None = None
+                    ) -> tuple[NoiseLevels, Whitened]:
+    """The REML levels of ``noise`` for one record, and its system whitened at them.
+
+    Parameters
+    ----------
+    sens : Sensitivity — the record's stacked system (its rows)
+    columns : ndarray (rows, n + 1) — [A·tol | y] in the rows of ``sens`` [SI]
+    r_var_rows : ndarray (rows,) — white output-noise variance R of each row [SI²]
+    noise : ProcessNoise — the datasheet's levels (not zero)
+    level_range : (low, high) — the range of the levels × the datasheet [-], low ≤ 1 ≤ high
+    skip_rows : ndarray of bool or None — screened rows (bus glitches)
+
+    Returns
+    -------
+    (NoiseLevels, Whitened) — the estimate, and [A | y] whitened at it (the diagnosis's
+    one pass over the data)
+    """
+    lo, hi = (float(level_range[0]), float(level_range[1]))
+    if not (0.0 < lo <= hi) or not (math.isfinite(lo) and math.isfinite(hi)):
+        raise ValueError(f"The 'level_range' of estimate_levels must be two numbers 0 < low <= high. "
+                         f"Got {level_range!r} instead.")
+    n = columns.shape[1] - 1
+    lg_lo, lg_hi = math.log(lo), math.log(hi)
+    c = min(max(0.0, lg_lo), lg_hi)          # the datasheet's level, or the range's nearest end
+
+    def run(u: float, v: float) -> Whitened:
+        sg, sa = (min(max(math.exp(x), lo), hi) for x in (u, v))
+        return whiten(sens, columns, r_var_rows, noise.scaled(gyro=sg, accel=sa), skip_rows=skip_rows)
+
+    w0 = run(c, c)
+    if lg_hi - lg_lo <= 1e-12 or n == 0:
+        sc = math.exp(c)
+        return NoiseLevels(sc, sc, (lo, hi), noise.scaled(gyro=sc, accel=sc), (), 0.0, 1), w0
+    _, sv, vt = np.linalg.svd(w0.columns[:, :n], full_matrices=False)
+    basis = vt[sv > BASIS_RCOND * (sv[0] if sv.size else 0.0)].T
+
+    tried: dict[tuple[float, float], tuple[float, Whitened]] = {(round(c, 12), round(c, 12)): (_reml(w0, n, basis), w0)}
+
+    def at(u: float, v: float) -> float:
+        u, v = min(max(u, lg_lo), lg_hi), min(max(v, lg_lo), lg_hi)
+        key = (round(u, 12), round(v, 12))
+        if key not in tried:
+            w = run(u, v)
+            tried[key] = (_reml(w, n, basis), w)
+        return tried[key][0]
+
+    def vertex(fm: float, f0: float, fp: float, step_m: float, step_p: float) -> float:
+        """The minimiser of the parabola through (−step_m, fm), (0, f0), (step_p, fp)."""
+        if not all(map(math.isfinite, (fm, f0, fp))):
+            return min(((fm, -step_m), (f0, 0.0), (fp, step_p)))[1]
+        # f(x) = f0 + c1 x + c2 x² through the three points (unequal steps at a clipped end).
+        c2 = ((fm - f0) / step_m + (fp - f0) / step_p) / (step_m + step_p)
+        c1 = (fp - f0) / step_p - c2 * step_p
+        if c2 <= 0.0:
+            return -step_m if fm < fp else step_p      # no minimum inside: the lower side
+        return -c1 / (2.0 * c2)
+
+    f0 = at(c, c)
+    target = []
+    for axis in (0, 1):
+        um, up = max(c - LOG_STEP, lg_lo), min(c + LOG_STEP, lg_hi)
+        fm = at(um, c) if axis == 0 else at(c, um)
+        fp = at(up, c) if axis == 0 else at(c, up)
+        if um >= c or up <= c:        # the datasheet at an end of the range: one side only
+            target.append(min(((f0, c), (fm, um), (fp, up)))[1])
+        else:
+            target.append(c + vertex(fm, f0, fp, c - um, up - c))
+    at(target[0], target[1])
+    (u_best, v_best), (f_best, w_best) = min(tried.items(), key=lambda kv: kv[1][0])
+    sg, sa = (min(max(math.exp(x), lo), hi) for x in (u_best, v_best))   # exp(ln lo) may round below lo
+    bound = tuple(name for name, x in (("gyro", u_best), ("accel", v_best))
+                  if x <= lg_lo + 1e-9 or x >= lg_hi - 1e-9)
+    levels = NoiseLevels(sg, sa, (lo, hi), noise.scaled(gyro=sg, accel=sa), bound,
+                         max(0.0, f0 - f_best), len(tried))
+    return levels, w_best
