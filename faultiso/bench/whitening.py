@@ -21,6 +21,7 @@ python-ins integration per run.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import statistics
 import time
@@ -51,6 +52,9 @@ class WhiteningCheck:
     verdicts : dict — verdict → count
     elapsed_s : float — wall time [s]
     settings : dict — what was simulated
+    levels : dict — the diagnosis's estimated process-noise levels × the datasheet
+        (fit.process_noise_levels): "gyro" and "accel" → (median, 5th, 95th percentile)
+        over the units; empty when the profile does not estimate them
     """
 
     seeds: int
@@ -62,6 +66,7 @@ class WhiteningCheck:
     verdicts: dict
     elapsed_s: float
     settings: dict
+    levels: dict = dataclasses.field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -81,6 +86,9 @@ class WhiteningCheck:
                  f"(target within ±{SPREAD_TOLERANCE:.0%}):"]
         for name, (sd, se, rel) in self.spread.items():
             lines.append(f"    {name:18s} MC SD {sd:.4g}  predicted SE {se:.4g}  {rel:+.1%}")
+        for name, (med, p5, p95) in self.levels.items():
+            lines.append(f"  estimated {name} level (× datasheet; units at {s.get('level', 1.0):g}): median {med:.3f}, "
+                         f"5-95 % {p5:.3f}-{p95:.3f}")
         lines.append("  verdicts: " + ", ".join(f"{k} {v}" for k, v in sorted(self.verdicts.items())))
         return "\n".join(lines)
 
@@ -89,13 +97,30 @@ class WhiteningCheck:
                 "chi2_share": self.chi2_share, "lag1_share": self.lag1_share,
                 "spread": {k: {"mc_sd": a, "predicted_se": b, "relative_gap": c}
                            for k, (a, b, c) in self.spread.items()},
-                "verdicts": self.verdicts, "elapsed_s": self.elapsed_s, "settings": self.settings, "ok": self.ok}
+                "verdicts": self.verdicts, "elapsed_s": self.elapsed_s, "settings": self.settings, "ok": self.ok,
+                "levels": {k: {"median": a, "p5": b, "p95": c} for k, (a, b, c) in self.levels.items()}}
+
+
+def _fitted_standard_errors(diagnoser, diag) -> dict:
+    """Standard error of each parameter [reporting units] under the system the diagnosis
+    fitted (its Gram at the estimated levels), by the same identifiability analysis."""
+    from faultiso.model.identifiability import identifiability
+
+    eng = diag.engine
+    if eng.fit_gram is None:
+        return dict(eng.analysis.standard_error)
+    sens = diagnoser.sensitivity(diag.record.protocol, tuple(diag.data["fit"]["channels"]), diagnoser.profile)
+    tol = dict(zip(eng.parameters, eng.tolerances, strict=True))
+    bnd = dict(zip(eng.parameters, eng.bounds, strict=True))
+    an = identifiability(sens, tol, 1.0, gram=eng.fit_gram, bounds=bnd, nuisances=eng.nuisances)
+    return dict(an.standard_error)
 
 
 def run(profile: str = "totem3000", seeds: int = 200, *, headings_deg=(0.0, 90.0, 180.0, 270.0),
         duration_s: float | None = None, step_s: float = 30.0, lat_deg: float = 52.0,
         noise_mps: float = 0.005, lsb_mps: float | None = None, imu_step_s: float = 0.5,
-        first_seed: int = 1, progress: Callable[[int, int], None] | None = None) -> WhiteningCheck:
+        first_seed: int = 1, level: float = 1.0,
+        progress: Callable[[int, int], None] | None = None) -> WhiteningCheck:
     """Run the cross-check (see the module docstring).
 
     Parameters
@@ -110,6 +135,10 @@ def run(profile: str = "totem3000", seeds: int = 200, *, headings_deg=(0.0, 90.0
     lsb_mps : float or None — bus LSB [m/s]; default a 16-bit word over ±64 m/s
     imu_step_s : float — python-ins IMU step at rest [s]
     first_seed : int — seed of the first unit; unit i has seed first_seed + i
+    level : float — the units' process noises × the datasheet [-] (every random walk and
+        turn-on repeatability; the pulse quanta stay): below 1, a fleet quieter than its
+        datasheet, whose levels the diagnosis must estimate (faultiso.estimate.noise_levels)
+        for the predicted spread to hold
     """
     from faultiso.constants import schuler_period_s
     from faultiso.protocol import Protocol
@@ -133,10 +162,15 @@ def run(profile: str = "totem3000", seeds: int = 200, *, headings_deg=(0.0, 90.0
     config = HarnessConfig(imu_step_s=imu_step_s)
     prepared = [PreparedRun(protocol, k, config) for k in range(len(protocol.runs))]
     budget = SensorErrorBudget.from_datasheet(prof.noise)
+    if level != 1.0:
+        scaled = ("gyro_arw_deg_rth", "accel_vrw_ug_rthz", "gyro_rrw_deg_h_rth", "accel_bias_walk_ug_rth",
+                  "gyro_turn_on_deg_h", "accel_turn_on_ug")
+        budget = dataclasses.replace(budget, **{k: getattr(budget, k) * level for k in scaled})
     zeros = np.zeros(9)  # every constant parameter zero: only the process noises
     checks, verdicts = [], {}
     estimates: dict[str, list] = {}
     errors: dict[str, list] = {}
+    level_draws: dict[str, list] = {}
     for i in range(seeds):
         seed = first_seed + i
         draw = draw_budget(budget, protocol.run_ids, budget_rng(seed))
@@ -147,13 +181,20 @@ def run(profile: str = "totem3000", seeds: int = 200, *, headings_deg=(0.0, 90.0
                                  np.random.default_rng(seed))
         diag = diagnoser.diagnose(df)
         verdicts[diag.verdict] = verdicts.get(diag.verdict, 0) + 1
+        est = diag.fit.get("process_noise_levels")
+        if est:
+            for k in ("gyro", "accel"):
+                level_draws.setdefault(k, []).append(float(est[k]))
         q = diag.engine.quality
         if q is not None:
             checks.extend(q.per_run_channel)
+        # The standard errors of the system fitted: at the estimated process-noise levels
+        # (the diagnosis's analysis of what the protocol identifies is at the datasheet's).
+        fitted = _fitted_standard_errors(diagnoser, diag)
         for name, p in diag.data["parameters"].items():
             if p["estimate"] is not None:
                 estimates.setdefault(name, []).append(p["estimate"])
-                se = diag.engine.analysis.standard_error.get(name)
+                se = fitted.get(name)
                 if se is not None and math.isfinite(se):
                     errors.setdefault(name, []).append(se)
         if progress is not None:
@@ -173,4 +214,6 @@ def run(profile: str = "totem3000", seeds: int = 200, *, headings_deg=(0.0, 90.0
         spread=spread, verdicts=verdicts, elapsed_s=time.perf_counter() - t0,
         settings={"profile": prof.name, "headings_deg": list(map(float, headings_deg)), "duration_s": duration_s,
                   "step_s": step_s, "lat_deg": lat_deg, "noise_mps": noise_mps, "lsb_mps": lsb,
-                  "imu_step_s": imu_step_s, "first_seed": first_seed})
+                  "imu_step_s": imu_step_s, "first_seed": first_seed, "level": level},
+        levels={k: (float(np.median(v)), float(np.percentile(v, 5)), float(np.percentile(v, 95)))
+                for k, v in level_draws.items()})

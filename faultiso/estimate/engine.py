@@ -141,6 +141,7 @@ class EngineResult:
     process_noise: ProcessNoise = NO_PROCESS_NOISE  # the coloured-noise model the runs were whitened with
     nuisances: frozenset = frozenset()              # fitted within their bounds, never judged
     noise_levels: NoiseLevels | None = None         # the REML levels × datasheet, when estimated
+    fit_gram: np.ndarray | None = None              # ÃᵀÃ of the system fitted (at the estimated levels)
 
     @property
     def fail(self) -> bool:
@@ -307,6 +308,19 @@ def identifiable_estimate(sysm: RobustSystem, model: FrozenModel, projector: np.
     return z, "identifiable"
 
 
+def _quantized_groups(sens: Sensitivity, noise: dict, floors: dict) -> list[int]:
+    """Run-channel groups (run × channels + channel) whose σ is not white noise measured in
+    them: set by the output step (q/√12 ≥ the white σ), or by the profile's floor on a near
+    noise-free output.  Their residual is dominated by correlated terms (the quantisation
+    error follows the slow signal), so they are exempt from the whiteness check and left
+    out of the noise levels' likelihood."""
+    return [k * len(sens.channels) + c for k in range(len(sens.protocol.runs))
+            for c, ch in enumerate(sens.channels)
+            if (noise[(k, ch)].quantum is not None
+                and noise[(k, ch)].quantum / np.sqrt(12.0) >= noise[(k, ch)].sigma_white)
+            or noise[(k, ch)].sigma_white < floors.get(ch, 0.0)]
+
+
 def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> EngineResult:
     """Estimate, test and isolate; never raises on solver failure (``solver_ok`` is False)."""
     params = sens.parameters
@@ -327,12 +341,19 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
     # by 1/σ.  Coloured noise: each run whitened by its covariance Σ_k = B_k Q B_kᵀ + R_k.
     # The process-noise levels may be estimated first (REML within the profile's range), on
     # the same screened rows; the pass at the estimate is the one the fit uses.
-    process_noise, levels = settings.process_noise, None
+    # What the protocol can identify is judged at the datasheet's levels, those of the unit's
+    # class (a unit quieter than its datasheet does not make a combination a separate
+    # parameter); the fit, the test and the intervals use the estimated levels.
+    process_noise, levels, gram_sheet = settings.process_noise, None, None
     if coloured:
         cols = np.column_stack([sens.matrix * tol[None, :], y])
         if settings.level_range is not None:
-            levels, w = estimate_levels(sens, cols, sig**2, process_noise, settings.level_range, skip_rows=screened)
-            process_noise = levels.process_noise
+            likelihood = ~np.isin(row_group, _quantized_groups(sens, noise, settings.noise_floors))
+            levels, w, w_sheet = estimate_levels(sens, cols, sig**2, process_noise, settings.level_range,
+                                                 skip_rows=screened, likelihood_rows=likelihood)
+            if levels is not None:
+                process_noise = levels.process_noise
+            gram_sheet = w_sheet.columns[:, :n].T @ w_sheet.columns[:, :n]
         else:
             w = whiten(sens, cols, sig**2, process_noise, skip_rows=screened)
         sysm = RobustSystem(w.columns[:, :n], w.columns[:, n], settings.huber_m)
@@ -341,7 +362,8 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
     if screened.any():
         groups = [idx[~screened[idx]] for idx in groups]
     analysis = identifiability(sens, settings.tolerances, sig, fidelity_floor=settings.fidelity_floor,
-                               gram=sysm.gram, bounds=settings.bounds, nuisances=settings.nuisances)
+                               gram=sysm.gram if gram_sheet is None else gram_sheet, bounds=settings.bounds,
+                               nuisances=settings.nuisances)
     # Degrees of freedom of the tolerance test: the judged parameters' identifiable
     # directions.  A nuisance spans the same ±bound in both programs of the test, so it adds
     # none; a group's null directions are taken from its judged members first.
@@ -459,11 +481,7 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
         # or by the profile's floor on a near noise-free output — are exempt from the
         # whiteness check: their residual is dominated by correlated terms (quantisation,
         # or the estimation error the other channels' noise leaves).
-        quantized = [k * len(sens.channels) + c for k in range(len(sens.protocol.runs))
-                     for c, ch in enumerate(sens.channels)
-                     if (noise[(k, ch)].quantum is not None
-                         and noise[(k, ch)].quantum / np.sqrt(12.0) >= noise[(k, ch)].sigma_white)
-                     or noise[(k, ch)].sigma_white < settings.noise_floors.get(ch, 0.0)]
+        quantized = _quantized_groups(sens, noise, settings.noise_floors)
         share = {}
         for g, idx in enumerate(groups):
             if idx.size == 0:
@@ -480,7 +498,7 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
             f_tol_exact=test.exact, z_estimate=z_est, estimate_basis=est_basis,
             intervals=intervals, group_intervals=group_intervals, findings=findings, l1_selected=selected,
             process_noise=process_noise, nuisances=frozenset(nuisance), noise_levels=levels,
-            quality=quality, residual_si=residual_si,
+            fit_gram=sysm.gram, quality=quality, residual_si=residual_si,
             outlier_rows=np.nonzero((np.abs(r) > settings.huber_m) | screened)[0],
             trail=tuple(trail), solver_ok=True)
     except LadderExhausted as exc:

@@ -98,8 +98,9 @@ def _reml(w: Whitened, n: int, basis: np.ndarray) -> float:
 
 
 def estimate_levels(sens, columns: np.ndarray, r_var_rows: np.ndarray, noise: ProcessNoise,
-                    level_range: tuple[float, float], skip_rows: np.ndarray | None = None
-                    ) -> tuple[NoiseLevels, Whitened]:
+                    level_range: tuple[float, float], skip_rows: np.ndarray | None = None,
+                    likelihood_rows: np.ndarray | None = None
+                    ) -> tuple[NoiseLevels | None, Whitened, Whitened]:
     """The REML levels of ``noise`` for one record, and its system whitened at them.
 
     Parameters
@@ -110,11 +111,18 @@ def estimate_levels(sens, columns: np.ndarray, r_var_rows: np.ndarray, noise: Pr
     noise : ProcessNoise — the datasheet's levels (not zero)
     level_range : (low, high) — the range of the levels × the datasheet [-], low ≤ 1 ≤ high
     skip_rows : ndarray of bool or None — screened rows (bus glitches)
+    likelihood_rows : ndarray of bool or None — the rows whose white noise R describes
+        them (default all): a run-channel whose output step, not noise, sets its σ
+        (q/√12 ≥ the white σ measured) has a quantisation error that follows the slow
+        signal, correlated over many samples, which the likelihood would read as process
+        noise; those rows are left out of the estimate (not of the fit)
 
     Returns
     -------
-    (NoiseLevels, Whitened) — the estimate, and [A | y] whitened at it (the diagnosis's
-    one pass over the data)
+    (NoiseLevels or None, Whitened, Whitened) — the estimate (None when no row is left for
+    it: the datasheet's levels are used), [A | y] whitened at it with ``skip_rows`` (the
+    diagnosis's one pass over the data), and [A | y] whitened at the datasheet's levels
+    (the level of the unit's class, for what the protocol can identify)
     """
     lo, hi = (float(level_range[0]), float(level_range[1]))
     if not (0.0 < lo <= hi) or not (math.isfinite(lo) and math.isfinite(hi)):
@@ -124,14 +132,25 @@ def estimate_levels(sens, columns: np.ndarray, r_var_rows: np.ndarray, noise: Pr
     lg_lo, lg_hi = math.log(lo), math.log(hi)
     c = min(max(0.0, lg_lo), lg_hi)          # the datasheet's level, or the range's nearest end
 
-    def run(u: float, v: float) -> Whitened:
+    rows_total = columns.shape[0]
+    skip = np.zeros(rows_total, dtype=bool) if skip_rows is None else np.asarray(skip_rows, dtype=bool)
+    use = np.ones(rows_total, dtype=bool) if likelihood_rows is None else np.asarray(likelihood_rows, dtype=bool)
+    est_skip = skip | ~use
+    if not np.any(~est_skip):           # nothing left for the likelihood: the datasheet as is
+        w_sheet = whiten(sens, columns, r_var_rows, noise, skip_rows=skip)
+        return None, w_sheet, w_sheet
+
+    def run(u: float, v: float, skip_now=est_skip) -> Whitened:
         sg, sa = (min(max(math.exp(x), lo), hi) for x in (u, v))
-        return whiten(sens, columns, r_var_rows, noise.scaled(gyro=sg, accel=sa), skip_rows=skip_rows)
+        return whiten(sens, columns, r_var_rows, noise.scaled(gyro=sg, accel=sa), skip_rows=skip_now)
 
     w0 = run(c, c)
+    w_sheet = w0 if (c == 0.0 and np.array_equal(est_skip, skip)) else whiten(sens, columns, r_var_rows, noise,
+                                                                              skip_rows=skip)
     if lg_hi - lg_lo <= 1e-12 or n == 0:
         sc = math.exp(c)
-        return NoiseLevels(sc, sc, (lo, hi), noise.scaled(gyro=sc, accel=sc), (), 0.0, 1), w0
+        w = w0 if np.array_equal(est_skip, skip) else run(c, c, skip)
+        return NoiseLevels(sc, sc, (lo, hi), noise.scaled(gyro=sc, accel=sc), (), 0.0, 1), w, w_sheet
     _, sv, vt = np.linalg.svd(w0.columns[:, :n], full_matrices=False)
     basis = vt[sv > BASIS_RCOND * (sv[0] if sv.size else 0.0)].T
 
@@ -173,4 +192,6 @@ def estimate_levels(sens, columns: np.ndarray, r_var_rows: np.ndarray, noise: Pr
                   if x <= lg_lo + 1e-9 or x >= lg_hi - 1e-9)
     levels = NoiseLevels(sg, sa, (lo, hi), noise.scaled(gyro=sg, accel=sa), bound,
                          max(0.0, f0 - f_best), len(tried))
-    return levels, w_best
+    if not np.array_equal(est_skip, skip):     # the fit's pass: every row not screened
+        w_best = run(u_best, v_best, skip)
+    return levels, w_best, w_sheet

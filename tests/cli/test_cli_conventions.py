@@ -18,7 +18,7 @@ HEALTHY = REPO / "datasets" / "totem3000" / "healthy.csv"
 IKW8 = REPO / "datasets" / "ikw8" / "healthy_north_slaved.csv"
 # Its gyro X interval, widened by the inseparable gyro X→Z misalignment, reaches past the
 # tolerance: INCONCLUSIVE (tests/verdict/test_diagnosis.py::test_shipped_records_validate_and_match_truth).
-UNCERTIFIED = REPO / "datasets" / "totem3000" / "unobservable_accel_bias_z.csv"
+UNCERTIFIED = REPO / "datasets" / "totem3000" / "tilted.csv"
 
 
 def test_worst_exit_orders_70_3_1_4_0():

@@ -94,10 +94,11 @@ def _system(seed=0):
 def test_the_pass_returned_is_the_one_at_the_estimate():
     sens, cols, r_var = _system()
     noise = ProcessNoise.from_datasheet(faultiso.load_profile("totem3000").noise)
-    levels, w = estimate_levels(sens, cols, r_var, noise, (0.5, 2.0))
+    levels, w, w_sheet = estimate_levels(sens, cols, r_var, noise, (0.5, 2.0))
     assert 0.5 <= levels.gyro <= 2.0 and 0.5 <= levels.accel <= 2.0 and levels.reml_gain >= 0.0
     assert levels.process_noise == noise.scaled(gyro=levels.gyro, accel=levels.accel)
     again = whiten(sens, cols, r_var, levels.process_noise)
+    np.testing.assert_allclose(w_sheet.columns, whiten(sens, cols, r_var, noise).columns, rtol=1e-9, atol=1e-12)
     # (the kernel may have switched from Python to compiled between the passes: rounding)
     np.testing.assert_allclose(w.columns, again.columns, rtol=1e-9, atol=1e-12)
     assert levels.evaluations <= 6
@@ -109,8 +110,13 @@ def test_the_pass_returned_is_the_one_at_the_estimate():
 def test_a_range_of_one_point_is_the_datasheet_and_a_bad_range_is_refused():
     sens, cols, r_var = _system()
     noise = ProcessNoise.from_datasheet(faultiso.load_profile("totem3000").noise)
-    levels, w = estimate_levels(sens, cols, r_var, noise, (1.0, 1.0))
+    levels, w, w_sheet = estimate_levels(sens, cols, r_var, noise, (1.0, 1.0))
     assert (levels.gyro, levels.accel, levels.evaluations) == (1.0, 1.0, 1)
     np.testing.assert_allclose(w.columns, whiten(sens, cols, r_var, noise).columns, rtol=1e-9, atol=1e-12)
+    assert w_sheet is w
+    # Rows left out of the likelihood (quantisation-dominated run-channels): none left, no estimate.
+    none, w2, _ = estimate_levels(sens, cols, r_var, noise, (0.5, 2.0), likelihood_rows=np.zeros(len(cols), bool))
+    assert none is None
+    np.testing.assert_allclose(w2.columns, whiten(sens, cols, r_var, noise).columns, rtol=1e-9, atol=1e-12)
     with pytest.raises(ValueError, match=r"'level_range' of estimate_levels must be two numbers 0 < low <= high"):
         estimate_levels(sens, cols, r_var, noise, (2.0, 0.5))
