@@ -19,8 +19,9 @@ decomposition: Schweppe 1965), so each evaluation is one whitening pass, O(m) pe
 
 The search: the five points (0, 0), (±h, 0), (0, ±h) in (ln s_g, ln s_a) about the
 datasheet, h = ln √2, a separable parabola per axis through them, and one evaluation at
-its minimiser within the range; the best point evaluated is taken (six passes in all, the
-datasheet's among them).  Bus glitches were screened before (their rows are skipped), so
+its minimiser within the range; the best point evaluated is the estimate (six passes in
+all, the datasheet's among them).  It is used only when a likelihood-ratio test rejects
+the datasheet's levels at 95 % (:data:`LR_THRESHOLD`).  Bus glitches were screened before (their rows are skipped), so
 a spike does not inflate the levels.  What the estimate cannot see: a level the record
 does not excite (an accelerometer walk on a record too short to show it) stays where the
 likelihood is flat, near the datasheet.
@@ -46,6 +47,12 @@ from faultiso.model.stochastic import ProcessNoise, Whitened, whiten
 
 #: Half-step of the search in ln(level): levels × 1/√2 and × √2 about the datasheet.
 LOG_STEP = 0.5 * math.log(2.0)
+#: The estimate replaces the datasheet's levels only when the data reject them: a
+#: likelihood-ratio test of H0 "the datasheet's levels", −2 log L_R(datasheet) − (−2 log
+#: L_R(estimate)) ≥ χ²₂(0.95) = 5.99 (two levels; Wilks 1938).  A unit the data cannot tell
+#: from its class keeps its class's levels, and the verdict does not move with noise in the
+#: estimate.
+LR_THRESHOLD = 5.991464547107979
 #: Singular values of Ã below this share of the largest are left out of V [-]: the
 #: directions the record cannot identify (their log det would be noise).
 BASIS_RCOND = 1e-7
@@ -57,9 +64,13 @@ class NoiseLevels:
 
     Attributes
     ----------
-    gyro, accel : float — the levels × the datasheet [-] (1σ values: ARW, rate random
+    gyro, accel : float — the levels used × the datasheet [-] (1σ values: ARW, rate random
         walk and turn-on repeatability of the gyros × ``gyro``; VRW, bias walk and
-        turn-on of the accelerometers × ``accel``)
+        turn-on of the accelerometers × ``accel``): the REML estimate when the data reject
+        the datasheet's (``significant``), else 1
+    significant : bool — the likelihood-ratio test rejected the datasheet's levels
+        (``reml_gain`` ≥ :data:`LR_THRESHOLD`)
+    estimate : (float, float) — the REML estimate (gyro, accel), used or not [-]
     level_range : (float, float) — the range they were estimated within [-]
     process_noise : ProcessNoise — the datasheet's levels so scaled [SI]
     at_bound : tuple of str — "gyro" and/or "accel" where the estimate is at an end of
@@ -76,12 +87,15 @@ class NoiseLevels:
     at_bound: tuple[str, ...]
     reml_gain: float
     evaluations: int
+    significant: bool = True
+    estimate: tuple[float, float] = (1.0, 1.0)
 
     def to_dict(self) -> dict:
         """JSON-ready, as in a diagnosis's ``fit.process_noise_levels``."""
         return {"method": "REML", "gyro": self.gyro, "accel": self.accel,
                 "level_range": list(self.level_range), "at_bound": list(self.at_bound),
-                "reml_gain": self.reml_gain, "evaluations": self.evaluations}
+                "reml_gain": self.reml_gain, "evaluations": self.evaluations,
+                "significant": self.significant, "estimate": list(self.estimate)}
 
 
 def _reml(w: Whitened, n: int, basis: np.ndarray) -> float:
@@ -190,8 +204,15 @@ def estimate_levels(sens, columns: np.ndarray, r_var_rows: np.ndarray, noise: Pr
     sg, sa = (min(max(math.exp(x), lo), hi) for x in (u_best, v_best))   # exp(ln lo) may round below lo
     bound = tuple(name for name, x in (("gyro", u_best), ("accel", v_best))
                   if x <= lg_lo + 1e-9 or x >= lg_hi - 1e-9)
-    levels = NoiseLevels(sg, sa, (lo, hi), noise.scaled(gyro=sg, accel=sa), bound,
-                         max(0.0, f0 - f_best), len(tried))
+    gain = max(0.0, f0 - f_best)
+    if gain < LR_THRESHOLD:                    # the data do not reject the datasheet's levels
+        sc = math.exp(c)
+        levels = NoiseLevels(sc, sc, (lo, hi), noise.scaled(gyro=sc, accel=sc), (), gain, len(tried),
+                             significant=False, estimate=(sg, sa))
+        w = w0 if np.array_equal(est_skip, skip) else run(c, c, skip)
+        return levels, w, w_sheet
+    levels = NoiseLevels(sg, sa, (lo, hi), noise.scaled(gyro=sg, accel=sa), bound, gain, len(tried),
+                         significant=True, estimate=(sg, sa))
     if not np.array_equal(est_skip, skip):     # the fit's pass: every row not screened
         w_best = run(u_best, v_best, skip)
     return levels, w_best, w_sheet
