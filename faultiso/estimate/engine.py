@@ -345,10 +345,11 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
     # class (a unit quieter than its datasheet does not make a combination a separate
     # parameter); the fit, the test and the intervals use the estimated levels.
     process_noise, levels, gram_sheet = settings.process_noise, None, None
+    quantized = _quantized_groups(sens, noise, settings.noise_floors)
     if coloured:
         cols = np.column_stack([sens.matrix * tol[None, :], y])
         if settings.level_range is not None:
-            likelihood = ~np.isin(row_group, _quantized_groups(sens, noise, settings.noise_floors))
+            likelihood = ~np.isin(row_group, quantized)
             levels, w, w_sheet = estimate_levels(sens, cols, sig**2, process_noise, settings.level_range,
                                                  skip_rows=screened, likelihood_rows=likelihood)
             if levels is not None:
@@ -477,11 +478,7 @@ def run_engine(sens: Sensitivity, y: np.ndarray, settings: EngineSettings) -> En
                 trail += t
 
         r = at_best.r_star
-        # Run-channels whose σ is not white noise measured in them — set by the output step,
-        # or by the profile's floor on a near noise-free output — are exempt from the
-        # whiteness check: their residual is dominated by correlated terms (quantisation,
-        # or the estimation error the other channels' noise leaves).
-        quantized = _quantized_groups(sens, noise, settings.noise_floors)
+        # The run-channels of _quantized_groups are exempt from the whiteness check.
         share = {}
         for g, idx in enumerate(groups):
             if idx.size == 0:

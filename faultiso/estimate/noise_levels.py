@@ -158,13 +158,14 @@ def estimate_levels(sens, columns: np.ndarray, r_var_rows: np.ndarray, noise: Pr
         sg, sa = (min(max(math.exp(x), lo), hi) for x in (u, v))
         return whiten(sens, columns, r_var_rows, noise.scaled(gyro=sg, accel=sa), skip_rows=skip_now)
 
+    same_rows = np.array_equal(est_skip, skip)
     w0 = run(c, c)
-    w_sheet = w0 if (c == 0.0 and np.array_equal(est_skip, skip)) else whiten(sens, columns, r_var_rows, noise,
-                                                                              skip_rows=skip)
+    w_sheet = w0 if (c == 0.0 and same_rows) else whiten(sens, columns, r_var_rows, noise, skip_rows=skip)
+    # The fit's pass at the centre: every row not screened.
+    w_centre = w0 if same_rows else (w_sheet if c == 0.0 else run(c, c, skip))
     if lg_hi - lg_lo <= 1e-12 or n == 0:
         sc = math.exp(c)
-        w = w0 if np.array_equal(est_skip, skip) else run(c, c, skip)
-        return NoiseLevels(sc, sc, (lo, hi), noise.scaled(gyro=sc, accel=sc), (), 0.0, 1), w, w_sheet
+        return NoiseLevels(sc, sc, (lo, hi), noise.scaled(gyro=sc, accel=sc), (), 0.0, 1), w_centre, w_sheet
     _, sv, vt = np.linalg.svd(w0.columns[:, :n], full_matrices=False)
     basis = vt[sv > BASIS_RCOND * (sv[0] if sv.size else 0.0)].T
 
@@ -209,10 +210,9 @@ def estimate_levels(sens, columns: np.ndarray, r_var_rows: np.ndarray, noise: Pr
         sc = math.exp(c)
         levels = NoiseLevels(sc, sc, (lo, hi), noise.scaled(gyro=sc, accel=sc), (), gain, len(tried),
                              significant=False, estimate=(sg, sa))
-        w = w0 if np.array_equal(est_skip, skip) else run(c, c, skip)
-        return levels, w, w_sheet
+        return levels, w_centre, w_sheet
     levels = NoiseLevels(sg, sa, (lo, hi), noise.scaled(gyro=sg, accel=sa), bound, gain, len(tried),
                          significant=True, estimate=(sg, sa))
-    if not np.array_equal(est_skip, skip):     # the fit's pass: every row not screened
+    if not same_rows:                          # the fit's pass: every row not screened
         w_best = run(u_best, v_best, skip)
     return levels, w_best, w_sheet

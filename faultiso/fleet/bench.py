@@ -197,7 +197,12 @@ class _MemorySampler:
     """Peak of the summed RSS of this process and its children, sampled in a thread."""
 
     def __init__(self, period_s: float = 0.25):
-        import psutil
+        try:
+            import psutil
+        except ModuleNotFoundError as exc:  # the optional extra "bench"
+            raise ModuleNotFoundError("the audit benchmark's memory sampler needs psutil, from faultiso's optional "
+                                      "extra 'bench'; install it with: pip install 'faultiso[bench]'",
+                                      name=exc.name) from exc
 
         self._psutil = psutil
         self.period_s = period_s

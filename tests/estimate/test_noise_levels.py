@@ -51,6 +51,9 @@ def test_the_gyro_level_follows_the_unit(units):
             assert 0.5 <= f["gyro"] <= 2.0 and 0.5 <= f["accel"] <= 2.0
             # Within 20 % of the level simulated (0.5 is the range's end: at or just above it).
             assert f["gyro"] == pytest.approx(level, rel=0.2), (level, f)
+            # Away from the datasheet, the likelihood-ratio test rejects its levels.
+            if level != 1.0:
+                assert f["significant"] and f["reml_gain"] >= 5.99 and f["estimate"][0] == f["gyro"]
     assert max(f["gyro"] for f in got[0.5]) < min(f["gyro"] for f in got[1.0]) < min(f["gyro"] for f in got[1.5])
 
 
