@@ -11,6 +11,7 @@ that row metadata.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -392,7 +393,36 @@ def _run_state_sensitivity(run: Run, f: np.ndarray, mechanization: str,
         out = phis @ s0
         out += gams @ b
         return out
-    return _run_state_sensitivity_stepwise(run, f, mechanization, columns, lat_rad, alt_m)[:, list(rows), :]
+    if run.track is None:
+        return _run_state_sensitivity_stepwise(run, f, mechanization, columns, lat_rad, alt_m)[:, list(rows), :]
+    return _track_run_states(run, f, mechanization, columns, lat_rad, alt_m)[:, list(rows), :]
+
+
+#: Recent runs with a measured table attitude and their state sensitivities (all 7 states),
+#: by run identity: the costliest build (every sub-step of the track propagated), which a
+#: diagnosis asks for again when its advice re-analyses protocols that keep the record's own
+#: runs (attitude outputs recorded, an extra tilted run).  Each entry holds its Run, so an
+#: identity is never reused while cached.
+_TRACK_STATES: dict = {}
+_TRACK_STATES_SIZE = 16
+_TRACK_STATES_LOCK = threading.Lock()
+
+
+def _track_run_states(run: Run, f: np.ndarray, mechanization: str, columns: _Columns,
+                      lat_rad: float, alt_m: float) -> np.ndarray:
+    """:func:`_run_state_sensitivity_stepwise` of a run with a track, cached by run identity."""
+    key = (id(run), np.ascontiguousarray(f).tobytes(), mechanization, columns.bases, lat_rad, alt_m)
+    with _TRACK_STATES_LOCK:
+        hit = _TRACK_STATES.get(key)
+    if hit is not None and hit[0] is run:
+        return hit[1]
+    out = _run_state_sensitivity_stepwise(run, f, mechanization, columns, lat_rad, alt_m)
+    out.setflags(write=False)
+    with _TRACK_STATES_LOCK:
+        if len(_TRACK_STATES) >= _TRACK_STATES_SIZE:
+            _TRACK_STATES.pop(next(iter(_TRACK_STATES)))
+        _TRACK_STATES[key] = (run, out)
+    return out
 
 
 def _run_state_sensitivity_stepwise(run: Run, f: np.ndarray, mechanization: str,

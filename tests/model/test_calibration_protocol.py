@@ -124,3 +124,30 @@ def test_move_rate_gives_the_runs_their_planned_moves_and_round_trips(tmp_path):
     bad.write_text(text.replace("move_rate_dps = 5.0", "move_rate_dps = 500.0"), encoding="utf-8")
     with pytest.raises(RecordError, match=r"move_rate_dps"):
         read_protocol_file(bad)
+
+
+def test_a_track_runs_states_are_built_once_and_shared_between_channel_sets(monkeypatch):
+    """A run with a measured table attitude is propagated through every sub-step once; a
+    second system of the same runs (another channel set, as the advice builds) reuses it,
+    exactly, and a new Run is built afresh."""
+    import numpy as np
+
+    from faultiso.model import sensitivity as S
+    from faultiso.protocol import Protocol
+
+    pf = load_protocol_file(CALIBRATION)
+    names = tuple(n for n in load_profile("totem3000").fit_parameters(pf.protocol) if "@" not in n)
+    calls = []
+    real = S._run_state_sensitivity_stepwise
+    monkeypatch.setattr(S, "_run_state_sensitivity_stepwise", lambda *a, **k: calls.append(1) or real(*a, **k))
+    S._TRACK_STATES.clear()
+    vel = sensitivity_matrix(pf.protocol, names, ("vn", "ve"))
+    att = sensitivity_matrix(pf.protocol, names, ("vn", "ve", "roll", "pitch", "heading"))
+    assert len(calls) == len(pf.protocol.runs)
+    np.testing.assert_array_equal(att.matrix[att.row_channel < 2], vel.matrix)   # vn, ve rows alike
+    fresh = Protocol(pf.protocol.lat_deg, tuple(type(r)(r.run_id, r.time_s, r.positions, r.track)
+                                                for r in pf.protocol.runs), pf.protocol.alt_m,
+                     pf.protocol.mechanization)
+    again = sensitivity_matrix(fresh, names, ("vn", "ve"))
+    assert len(calls) == 2 * len(pf.protocol.runs)
+    np.testing.assert_array_equal(again.matrix, vel.matrix)
