@@ -47,6 +47,9 @@ class Interval:
 
 #: Largest gap between the certified inner and outer bound of an endpoint [tolerance units].
 ENDPOINT_GAP = 1e-4
+#: The golden-section search on log μ stops when its bracket is this narrow [-]: U(μ) is
+#: then known to 1e-6 in μ relative, and each further step re-solves the same tilted fit.
+MU_BRACKET_LOG = 1e-6
 #: Multiplier updates of the Lagrangian refinement of one endpoint.
 REFINE_STEPS = 8
 
@@ -294,6 +297,8 @@ def dual_endpoint(sys: RobustSystem, c, sense: float, f_max: float, lo, hi, z_st
         outer = min(outer, u1, u2)
         if np.isfinite(outer) and outer - best_inner <= ENDPOINT_GAP:
             return best_inner, outer
+        if b - a <= MU_BRACKET_LOG:
+            break   # μ is settled: further sections re-solve the same tilted fit
     if not return_outer or not np.isfinite(outer):
         return None
     return best_inner, outer
@@ -325,11 +330,14 @@ def interval(sys: RobustSystem, c: np.ndarray, f_best: float, delta: float, lo, 
         except LadderExhausted as exc:
             trail += exc.trail
         z0 = start if start is not None else np.clip(np.zeros(sys.n), lo, hi)
-        got = None if step_forced("newton") else dual_endpoint(sys, c, sense, f_max, lo, hi, z0)
-        if got is not None:
+        # One dual search: its endpoint when the bounds meet, else its certified outer
+        # bound, kept for the last rung below.
+        dual = None if step_forced("newton") else dual_endpoint(sys, c, sense, f_max, lo, hi, z0,
+                                                                   return_outer=True)
+        if dual is not None and dual[1] - dual[0] <= ENDPOINT_GAP:
             trail += (Attempt("newton-dual", "gram", "certified", True,
                               "endpoint bracketed by Lagrangian duality"),)
-            ends[sense] = (got[1], got[1])
+            ends[sense] = (dual[1], dual[1])
             continue
         trail += (Attempt("newton-dual", "gram", "gap_too_large", False, "bounds did not meet"),)
         if sys.rows <= SCS_MAX_ROWS:
@@ -343,8 +351,7 @@ def interval(sys: RobustSystem, c: np.ndarray, f_best: float, delta: float, lo, 
         # No program closed the endpoint: its certified outer bound (weak duality) is a valid
         # endpoint, wider than the true one by at most the gap, so a status read from it is
         # never too optimistic.
-        got = None if step_forced("newton") else dual_endpoint(sys, c, sense, f_max, lo, hi, z0,
-                                                                  return_outer=True)
+        got = dual
         if got is None:
             raise LadderExhausted(trail)
         gap = got[1] - got[0]

@@ -28,6 +28,9 @@ from faultiso.estimate.system import RobustSystem, huber, huber_slope
 KKT_TOL = 1e-10
 #: KKT violation still accepted when the iteration can make no further progress [relative].
 KKT_TOL_STALLED = 1e-7
+#: Steps in a row that fail to halve a violation already below KKT_TOL_STALLED before the
+#: iteration is taken as settled at rounding level.
+STALL_STEPS = 2
 
 
 # ----------------------------------------------------------------------------------------
@@ -219,10 +222,16 @@ def newton_polish(sys: RobustSystem, z: np.ndarray, lo, hi, max_iter: int = 30, 
     r = sys.residual(z)
     scale = _gradient_scale(sys, r)
     res = np.inf
+    stalled = 0
     for _ in range(max_iter):
         g = _gradient(sys, r, tl)
-        res = _kkt_violation(z, g, lo, hi) / scale
+        prev, res = res, _kkt_violation(z, g, lo, hi) / scale
         if res <= KKT_TOL:
+            return z, res
+        # At rounding level (many rows, a loss of large dynamic range) the violation stops
+        # falling short of KKT_TOL: two steps that do not halve it end the iteration.
+        stalled = stalled + 1 if (res <= KKT_TOL_STALLED and res > 0.5 * prev) else 0
+        if stalled >= STALL_STEPS:
             return z, res
         if stop is not None and stop(z, float(huber(r, sys.m).sum() - tl @ z), g):
             return z, float("nan")
