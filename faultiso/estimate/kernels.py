@@ -683,6 +683,56 @@ def filter_run_kernel(phi_tab, q_tab, step_trans, h_tab, step_pos, rows, r_var, 
     return log_det
 
 
+def filter_levels(phi_tab, q_tabs, step_trans, h_tab, step_pos, rows, r_var, use, p0s, data, outs, s_outs):
+    """:func:`filter_run_kernel` for K process-noise levels of one run at once: ``q_tabs``
+    (K, …), ``p0s`` (K, 13, 13), ``outs`` (K, rows, columns) and ``s_outs`` (K, rows) hold
+    one level each; the transitions and output rows are the levels' common tables.
+    Returns the K sums of log s.
+
+    Compiled (numba engaged, or a call that engages it), the compiled kernel runs once per
+    level.  As Python, the K filters advance together through one loop of batched numpy
+    products: the pass's cost is the interpreter's, per sample and channel, not the
+    arithmetic, so five levels cost 1.8 times one (demo record: 0.116 s against 0.064 s of
+    CPU).  The arithmetic is the kernel's, level by level; its time counts toward
+    :data:`ENGAGE_AFTER_S` as the kernel's does.
+    """
+    k_levels = len(q_tabs)
+    if (k_levels == 1 or _state["engaged"] or rows.size >= ENGAGE_ROWS
+            or _state["python_s"] >= ENGAGE_AFTER_S):
+        return np.array([filter_run_kernel(phi_tab, q_tabs[k], step_trans, h_tab, step_pos, rows, r_var, use,
+                                           p0s[k], data, outs[k], s_outs[k]) for k in range(k_levels)])
+    t0 = time.thread_time()
+    try:
+        n_ch, m = rows.shape
+        cov = np.array(p0s, dtype=float)                        # (K, 13, 13)
+        x = np.zeros((k_levels, p0s.shape[1], data.shape[1]))   # (K, 13, columns)
+        log_det = np.zeros(k_levels)
+        for i in range(m):
+            j = step_trans[i]
+            if j >= 0:
+                phi = phi_tab[j]
+                x = phi @ x
+                cov = phi @ cov @ phi.T + q_tabs[:, j]
+            hs = h_tab[step_pos[i]]
+            for ch in range(n_ch):
+                r = rows[ch, i]
+                if not use[r]:
+                    continue
+                h = hs[ch]
+                ph = cov @ h                                    # (K, 13)
+                sv = ph @ h + r_var[r]                          # (K,)
+                e = data[r] - h @ x                             # (K, columns)
+                outs[:, r] = e / np.sqrt(sv)[:, None]
+                g = ph / sv[:, None]
+                x += g[:, :, None] * e[:, None, :]
+                cov -= g[:, :, None] * ph[:, None, :]
+                s_outs[:, r] = sv
+                log_det += np.log(sv)
+        return log_det
+    finally:
+        _state["python_s"] += time.thread_time() - t0
+
+
 def compile_kernels() -> None:
     """Engage numba and compile every kernel now (or load it from numba's cache), on a
     2-parameter problem.

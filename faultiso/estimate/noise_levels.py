@@ -20,7 +20,8 @@ decomposition: Schweppe 1965), so each evaluation is one whitening pass, O(m) pe
 The search: the five points (0, 0), (±h, 0), (0, ±h) in (ln s_g, ln s_a) about the
 datasheet, h = ln √2, a separable parabola per axis through them, and one evaluation at
 its minimiser within the range; the best point evaluated is the estimate (six passes in
-all, the datasheet's among them).  It is used only when a likelihood-ratio test rejects
+all, the datasheet's among them; the first five in one call of
+:func:`~faultiso.model.stochastic.whiten_levels`, whose filters advance together).  It is used only when a likelihood-ratio test rejects
 the datasheet's levels at 95 % (:data:`LR_THRESHOLD`).  Bus glitches were screened before (their rows are skipped), so
 a spike does not inflate the levels.  What the estimate cannot see: a level the record
 does not excite (an accelerometer walk on a record too short to show it) stays where the
@@ -43,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from faultiso.model.stochastic import ProcessNoise, Whitened, whiten
+from faultiso.model.stochastic import ProcessNoise, Whitened, whiten, whiten_levels
 
 #: Half-step of the search in ln(level): levels × 1/√2 and × √2 about the datasheet.
 LOG_STEP = 0.5 * math.log(2.0)
@@ -154,22 +155,32 @@ def estimate_levels(sens, columns: np.ndarray, r_var_rows: np.ndarray, noise: Pr
         w_sheet = whiten(sens, columns, r_var_rows, noise, skip_rows=skip)
         return None, w_sheet, w_sheet
 
-    def run(u: float, v: float, skip_now=est_skip) -> Whitened:
+    def noise_at(u: float, v: float) -> ProcessNoise:
         sg, sa = (min(max(math.exp(x), lo), hi) for x in (u, v))
-        return whiten(sens, columns, r_var_rows, noise.scaled(gyro=sg, accel=sa), skip_rows=skip_now)
+        return noise.scaled(gyro=sg, accel=sa)
 
+    def run(u: float, v: float, skip_now=est_skip) -> Whitened:
+        return whiten(sens, columns, r_var_rows, noise_at(u, v), skip_rows=skip_now)
+
+    # The centre and the four stencil points in one pass (whiten_levels: as Python, the five
+    # filters advance together), each once where the range clips the stencil.
+    um, up = max(c - LOG_STEP, lg_lo), min(c + LOG_STEP, lg_hi)
+    flat = lg_hi - lg_lo <= 1e-12 or n == 0
+    points = [(c, c)] if flat else [(c, c), (um, c), (up, c), (c, um), (c, up)]
+    points = list(dict.fromkeys((round(u, 12), round(v, 12)) for u, v in points))
+    passes = whiten_levels(sens, columns, r_var_rows, [noise_at(u, v) for u, v in points], skip_rows=est_skip)
+    w0 = passes[0]
     same_rows = np.array_equal(est_skip, skip)
-    w0 = run(c, c)
     w_sheet = w0 if (c == 0.0 and same_rows) else whiten(sens, columns, r_var_rows, noise, skip_rows=skip)
     # The fit's pass at the centre: every row not screened.
     w_centre = w0 if same_rows else (w_sheet if c == 0.0 else run(c, c, skip))
-    if lg_hi - lg_lo <= 1e-12 or n == 0:
+    if flat:
         sc = math.exp(c)
         return NoiseLevels(sc, sc, (lo, hi), noise.scaled(gyro=sc, accel=sc), (), 0.0, 1), w_centre, w_sheet
     _, sv, vt = np.linalg.svd(w0.columns[:, :n], full_matrices=False)
     basis = vt[sv > BASIS_RCOND * (sv[0] if sv.size else 0.0)].T
-
-    tried: dict[tuple[float, float], tuple[float, Whitened]] = {(round(c, 12), round(c, 12)): (_reml(w0, n, basis), w0)}
+    tried: dict[tuple[float, float], tuple[float, Whitened]] = {
+        key: (_reml(w, n, basis), w) for key, w in zip(points, passes, strict=True)}
 
     def at(u: float, v: float) -> float:
         u, v = min(max(u, lg_lo), lg_hi), min(max(v, lg_lo), lg_hi)
@@ -193,7 +204,6 @@ def estimate_levels(sens, columns: np.ndarray, r_var_rows: np.ndarray, noise: Pr
     f0 = at(c, c)
     target = []
     for axis in (0, 1):
-        um, up = max(c - LOG_STEP, lg_lo), min(c + LOG_STEP, lg_hi)
         fm = at(um, c) if axis == 0 else at(c, um)
         fp = at(up, c) if axis == 0 else at(c, up)
         if um >= c or up <= c:        # the datasheet at an end of the range: one side only

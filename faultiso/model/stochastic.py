@@ -73,7 +73,7 @@ import numpy as np
 import scipy.linalg
 
 from faultiso.conventions import euler_error_to_tilt_n
-from faultiso.estimate.kernels import filter_run_kernel
+from faultiso.estimate.kernels import filter_levels
 from faultiso.model.error_model import (
     I_DR_E,
     I_DR_N,
@@ -302,6 +302,14 @@ def whiten(sens, columns: np.ndarray, r_var_rows: np.ndarray, noise: ProcessNois
     Rows are processed run by run in time order, channels in ``sens.channels`` order at
     each instant; without process noise the result is ``columns / √R`` exactly.
     """
+    return whiten_levels(sens, columns, r_var_rows, (noise,), skip_rows)[0]
+
+
+def whiten_levels(sens, columns: np.ndarray, r_var_rows: np.ndarray, noises,
+                  skip_rows: np.ndarray | None = None) -> list[Whitened]:
+    """:func:`whiten` at several process-noise levels at once (one :class:`Whitened` each,
+    in the order of ``noises``): the filters of a run share its transitions and output
+    rows, and as Python they advance together (:func:`faultiso.estimate.kernels.filter_levels`)."""
     cols = np.ascontiguousarray(columns, dtype=float)
     if cols.ndim == 1:
         cols = cols[:, None]
@@ -313,21 +321,28 @@ def whiten(sens, columns: np.ndarray, r_var_rows: np.ndarray, noise: ProcessNois
     if np.any(~np.isfinite(r_var)) or np.any(r_var <= 0):
         raise ValueError("r_var_rows must be finite and positive")
     skip = np.zeros(rows_total, dtype=bool) if skip_rows is None else np.asarray(skip_rows, dtype=bool)
-    out = np.zeros_like(cols)
-    s_out = np.full(rows_total, np.nan)
-    if noise.is_zero:
-        use = ~skip
-        sd = np.sqrt(r_var)
-        out[use] = cols[use] / sd[use, None]
-        s_out[use] = r_var[use]
-        return Whitened(out, s_out, float(np.sum(np.log(r_var[use]))),
-                        np.where(use, 0.0, np.nan))
+    noises = tuple(noises)
+    results: list = [None] * len(noises)
+    coloured = [k for k, nz in enumerate(noises) if not nz.is_zero]
+    for k, nz in enumerate(noises):
+        if nz.is_zero:
+            use = ~skip
+            sd = np.sqrt(r_var)
+            out = np.zeros_like(cols)
+            out[use] = cols[use] / sd[use, None]
+            s_out = np.full(rows_total, np.nan)
+            s_out[use] = r_var[use]
+            results[k] = Whitened(out, s_out, float(np.sum(np.log(r_var[use]))), np.where(use, 0.0, np.nan))
+    if not coloured:
+        return results
     protocol = sens.protocol
     lat_rad = protocol.lat_deg * DEG
     f = dynamics_matrix(lat_rad, protocol.alt_m)
     d = balancing(f)
     n_ch = len(sens.channels)
-    log_det = 0.0
+    outs = np.zeros((len(coloured), rows_total, p))
+    s_outs = np.full((len(coloured), rows_total), np.nan)
+    log_det = np.zeros(len(coloured))
     for k, run in enumerate(protocol.runs):
         m = run.samples
         if m == 0:
@@ -337,12 +352,19 @@ def whiten(sens, columns: np.ndarray, r_var_rows: np.ndarray, noise: ProcessNois
         rows[sens.row_channel[in_run], sens.row_sample[in_run]] = in_run
         if np.any(rows < 0):
             raise ValueError(f"run {run.run_id!r}: every channel must have a row for every sample")
-        tables = _run_tables(run, protocol.mechanization, f, d, noise, sens.channels)
-        step_trans, phi_tab, q_tab, step_pos, h_tab, p0 = tables
-        log_det += filter_run_kernel(phi_tab, q_tab, step_trans, h_tab, step_pos, rows, r_var, ~skip,
-                                     p0, cols, out, s_out)
-    share = np.where(np.isfinite(s_out), 1.0 - r_var / np.where(np.isfinite(s_out), s_out, 1.0), np.nan)
-    return Whitened(out, s_out, float(log_det), share)
+        # The transitions and output rows do not depend on the levels (Φ is Q-free): the
+        # first level's; each level has its own Q_d table and initial covariance.
+        tables = [_run_tables(run, protocol.mechanization, f, d, noises[c], sens.channels) for c in coloured]
+        step_trans, phi_tab, _, step_pos, h_tab, _ = tables[0]
+        q_tabs = np.stack([t[2] for t in tables])
+        p0s = np.stack([t[5] for t in tables])
+        log_det += filter_levels(phi_tab, q_tabs, step_trans, h_tab, step_pos, rows, r_var, ~skip, p0s, cols,
+                                 outs, s_outs)
+    for i, c in enumerate(coloured):
+        s_out = s_outs[i]
+        share = np.where(np.isfinite(s_out), 1.0 - r_var / np.where(np.isfinite(s_out), s_out, 1.0), np.nan)
+        results[c] = Whitened(outs[i], s_out, float(log_det[i]), share)
+    return results
 
 
 def _run_tables(run, mechanization: str, f: np.ndarray, d: np.ndarray, noise: ProcessNoise, channels):

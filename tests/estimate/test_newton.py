@@ -141,3 +141,31 @@ def test_ray_min_brackets_exactly_when_very_many_rows_cross(seed, t_max, lin):
     finally:
         newton.SORT_KINKS_MAX = old
     assert t_bracket == pytest.approx(t_sorted, rel=1e-9, abs=1e-12)
+
+
+def test_a_polish_settled_at_rounding_level_stops_at_the_same_point(monkeypatch):
+    """Many rows and columns of very different scales: the relative KKT violation settles
+    near 1e-10 from rounding.  The polish then stops after STALL_STEPS steps that do not
+    halve it, at the point (and loss) the full max_iter iterations reach, in fewer steps."""
+    rng = np.random.default_rng(75)
+    rows, n = 20_000, 9
+    a = rng.normal(size=(rows, n)) * np.logspace(-2, 4, n)
+    y = a @ rng.uniform(-0.5, 0.5, n) * 1e-3 + rng.normal(size=rows)
+    y[rng.choice(rows, 40, replace=False)] += rng.choice([-1, 1], 40) * rng.uniform(10, 100, 40)
+    sys = RobustSystem(a, y, 3.0)
+    lo, hi = -np.ones(n), np.ones(n)
+    tilt = rng.normal(size=n) * 150.0
+
+    steps = []
+    real = newton._gradient
+    monkeypatch.setattr(newton, "_gradient", lambda *x: steps.append(1) or real(*x))
+    z1, res1 = newton.newton_polish(sys, np.zeros(n), lo, hi, max_iter=80, tilt=tilt)
+    k1 = len(steps)
+    monkeypatch.setattr(newton, "STALL_STEPS", 10**9)
+    steps.clear()
+    z2, res2 = newton.newton_polish(sys, np.zeros(n), lo, hi, max_iter=80, tilt=tilt)
+    assert z1 is not None and z2 is not None and res1 <= newton.KKT_TOL_STALLED
+    assert k1 <= len(steps)
+    f1, f2 = sys.objective(z1) - tilt @ z1, sys.objective(z2) - tilt @ z2
+    assert f1 == pytest.approx(f2, rel=1e-12, abs=1e-9)
+    np.testing.assert_allclose(z1, z2, rtol=0, atol=1e-7)

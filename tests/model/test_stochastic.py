@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg
-from hypothesis import given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from faultiso.model.error_model import dynamics_matrix, input_matrix_n
@@ -166,6 +166,38 @@ def test_skipped_rows_are_left_out():
     y2 = np.delete(y, 5, axis=0)
     w2 = whiten(sens2, y2, np.delete(r_var, 5), noise)
     np.testing.assert_allclose(np.delete(w.columns, 5, axis=0), w2.columns, rtol=1e-10, atol=1e-13)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(levels=st.lists(st.tuples(st.floats(0.0, 3.0), st.floats(0.0, 3.0)), min_size=1, max_size=5),
+       skip_at=st.integers(0, 40))
+def test_whitening_at_several_levels_at_once_is_each_whitening(levels, skip_at, monkeypatch):
+    """whiten_levels (as Python, the K filters advance together through batched products)
+    gives, level by level, what whiten gives one level at a time: columns, innovation
+    variances and log det, with a table turn inside a run, a skipped row, and levels of 0
+    (the white model) among them."""
+    from faultiso.estimate import kernels
+    from faultiso.model.stochastic import whiten_levels
+
+    # The batched path is the Python one: hold the kernels as Python in this test (the
+    # patches are the same for every example, so the function-scoped fixture is safe).
+    monkeypatch.setitem(kernels._state, "engaged", False)
+    monkeypatch.setitem(kernels._state, "python_s", 0.0)
+    monkeypatch.setattr(kernels, "ENGAGE_AFTER_S", 1e9)
+    sens = sensitivity_matrix(_protocol(turn=True), channels=("vn", "ve"))
+    base = ProcessNoise.from_datasheet(SHEET)
+    noises = [base.scaled(gyro=g, accel=a) for g, a in levels]
+    rng = np.random.default_rng(skip_at)
+    cols = rng.normal(size=(len(sens.row_run), 3))
+    r_var = np.full(len(sens.row_run), 1e-5)
+    skip = np.zeros(len(sens.row_run), dtype=bool)
+    skip[skip_at] = True
+    batched = whiten_levels(sens, cols, r_var, noises, skip_rows=skip)
+    for nz, w in zip(noises, batched, strict=True):
+        one = whiten(sens, cols, r_var, nz, skip_rows=skip)
+        np.testing.assert_allclose(w.columns, one.columns, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(w.innovation_variance, one.innovation_variance, rtol=1e-10)
+        assert w.log_det == pytest.approx(one.log_det, rel=1e-12, abs=1e-9)
 
 
 @settings(max_examples=25, deadline=None)
