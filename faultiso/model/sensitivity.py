@@ -372,10 +372,11 @@ def _run_state_sensitivity(run: Run, f: np.ndarray, mechanization: str,
 
     Each family gives its input columns at each table pose: sensor errors u = (δf_p, δω_p)
     enter through G (:func:`~faultiso.model.error_model.input_matrix_n`) as B = G U, and
-    initial attitude errors as ψ_n(0).  Evenly sampled runs at one table position take a
-    vectorised route through cached stacks of Φ(kh) and Γ(kh), restricted to the states
-    asked for (a velocity-only record needs 2 of the 7); any other run is propagated
-    sample by sample.  Both are exact.
+    initial attitude errors as ψ_n(0).  Evenly sampled runs take a vectorised route
+    through cached stacks of Φ(kh) and Γ(kh), restricted to the states asked for (a
+    velocity-only record needs 2 of the 7), position by position where the table moves
+    (instantaneously); a run with a measured attitude track, or unevenly sampled, is
+    propagated sample by sample (a track's states cached by run).  All are exact.
     """
     h = _uniform_step(run.time_s)
     if h is not None and len(run.positions) == 1 and run.track is None and run.time_s[0] >= 0.0:
@@ -393,9 +394,57 @@ def _run_state_sensitivity(run: Run, f: np.ndarray, mechanization: str,
         out = phis @ s0
         out += gams @ b
         return out
+    if run.track is None and h is not None and run.time_s[0] >= 0.0:
+        return _run_state_sensitivity_piecewise(run, f, mechanization, tuple(rows), columns, lat_rad, alt_m, h)
     if run.track is None:
         return _run_state_sensitivity_stepwise(run, f, mechanization, columns, lat_rad, alt_m)[:, list(rows), :]
     return _track_run_states(run, f, mechanization, columns, lat_rad, alt_m)[:, list(rows), :]
+
+
+def _run_state_sensitivity_piecewise(run: Run, f: np.ndarray, mechanization: str, rows: tuple[int, ...],
+                                     columns: _Columns, lat_rad: float, alt_m: float, h: float) -> np.ndarray:
+    """:func:`_run_state_sensitivity_stepwise` of an evenly sampled run with several table
+    positions and instantaneous moves, position by position through the cached stacks of
+    Φ(kh) and Γ(kh): within a position the samples follow from the state at its first
+    sample in one product, and the state is carried exactly (Φ, Γ of the remaining
+    interval) to the next position's start.  Shape (samples, len(rows), bases)."""
+    t = run.time_s
+    m = len(t)
+    starts = [p.start_s for p in run.positions]
+    poses = [pose_at(p, mechanization, lat_rad, alt_m) for p in run.positions]
+    inputs = [input_matrix_n(pose.dcm_np) @ columns.sensor_inputs(pose) for pose in poses]
+    s = np.zeros((N_STATES, len(columns.bases)))
+    s[I_PSI_N : I_PSI_D + 1, :] = columns.initial_tilt(poses[0])
+    k = 0
+    while k + 1 < len(starts) and starts[k + 1] <= 0.0:     # the position in force at time 0
+        k += 1
+    f_bytes, h_key = np.ascontiguousarray(f).tobytes(), round(h, 9)
+    phis_r, gams_r = _uniform_rows_cached(f_bytes, h_key, m, rows)
+    phis, gams = _uniform_stack_cached(f_bytes, h_key, m)
+    out = np.empty((m, len(rows), len(columns.bases)))
+    t_now, i = 0.0, 0
+    while i < m:
+        b = inputs[k]
+        # The samples up to the next position's start (one at it is reached under this one:
+        # the state is continuous).
+        j = int(np.searchsorted(t, starts[k + 1], side="right")) if k + 1 < len(starts) else m
+        if j > i:
+            off = float(t[i]) - t_now
+            if off > 0.0:
+                phi, gamma = transition(f, off)
+                s = phi @ s + gamma @ b
+            n_seg = j - i
+            out[i:j] = phis_r[:n_seg] @ s + gams_r[:n_seg] @ b
+            s = phis[n_seg - 1] @ s + gams[n_seg - 1] @ b
+            t_now, i = float(t[j - 1]), j
+        if k + 1 < len(starts):
+            dt = starts[k + 1] - t_now
+            if dt > 0.0:
+                phi, gamma = transition(f, dt)
+                s = phi @ s + gamma @ b
+                t_now = starts[k + 1]
+            k += 1
+    return out
 
 
 #: Recent runs with a measured table attitude and their state sensitivities (all 7 states),

@@ -44,3 +44,4 @@ def test_the_vectorised_map_is_the_scalar_one_element_by_element(pairs):
     for k, (hk, tk) in enumerate(pairs):
         np.testing.assert_array_equal(many[k], euler_error_to_tilt_n(hk, tk))
     assert euler_error_to_tilt_n(0.3, 0.1).shape == (3, 3)
+
