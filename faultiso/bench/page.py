@@ -219,13 +219,14 @@ def render_page(accuracy_raw: dict | None, speed_raw: dict | None, calibration: 
                 audit_raw: dict | None = None, cli_raw: dict | None = None,
                 limits_raw: dict | None = None, extra_accuracy: list[dict] | tuple = (),
                 realistic_raw: dict | None = None,
-                design_raw: dict | None = None) -> str:
+                design_raw: dict | None = None, worst_raw: dict | None = None) -> str:
     """The Markdown of docs/benchmarks.md from saved results (any may be None).
 
     ``extra_accuracy`` — further ``faultiso bench accuracy`` results (another dataset, or the
     same one under another profile), each rendered as its own section after the first;
     ``realistic_raw`` — a result on datasets/benchmark/realistic, its figures per protocol
-    (:mod:`faultiso.bench.realistic`).
+    (:mod:`faultiso.bench.realistic`); ``worst_raw`` — ``faultiso bench worst``, the costliest
+    record shapes against issue 14 §4.
     """
     lines = [
         "# Benchmarks",
@@ -270,6 +271,9 @@ def render_page(accuracy_raw: dict | None, speed_raw: dict | None, calibration: 
         cmd = design_raw.get("command") or "faultiso bench design --json docs/benchmarks/design.json"
         lines.append(cmd if "--json" in cmd else f"{cmd} --json docs/benchmarks/design.json")
         paths += ["--design", "docs/benchmarks/design.json"]
+    if worst_raw:
+        lines.append(worst_raw.get("command") or "faultiso bench worst --json docs/benchmarks/worst.json")
+        paths += ["--worst", worst_raw.get("json_path") or "docs/benchmarks/worst.json"]
     lines += [f"faultiso bench page {' '.join(paths)} -o docs/benchmarks.md", "```", ""]
 
     if accuracy_raw:
@@ -342,6 +346,8 @@ def render_page(accuracy_raw: dict | None, speed_raw: dict | None, calibration: 
         lines += [""] + _cli_section(cli_raw)
     if limits_raw:
         lines += [""] + _limits_section(limits_raw)
+    if worst_raw:
+        lines += [""] + _worst_section(worst_raw)
     if design_raw:
         lines += [""] + _design_section(design_raw)
     return "\n".join(lines).rstrip() + "\n"
@@ -407,6 +413,32 @@ def _limits_section(raw: dict) -> list[str]:
         "parsing linear in the file size whatever the quoting.",
         "",
         lim.render(raw, markdown=True),
+    ]
+
+
+def _worst_section(raw: dict) -> list[str]:
+    """The costliest record shapes against issue 14 §4, from ``faultiso bench worst --json``."""
+    from faultiso.bench import worst as wst
+
+    return [
+        "## Worst-case record shapes",
+        "",
+        f"- machine: {raw['machine']}",
+        f"- date: {raw['date']}; profile `{raw['profile']}`; load after: "
+        + ", ".join(f"{x:.1f}" for x in raw.get("load_after", ())),
+        f"- code: {_source_line(raw)}",
+        "- command: `" + (raw.get("command") or "faultiso bench worst") + "`",
+        "",
+        "The shapes that cost the most, made by `faultiso.bench.worst` (linear simulator; see its docstring): a "
+        "1-s output step at 75° N (the case issue 14 measured at 1,102 s), jittered time bases with 180° turns "
+        "at 5 deg/s (every step its own length), and 50,000-sample records.  Each seed is a new record, "
+        "diagnosed with a fresh `Diagnoser` in a process that has called `Diagnoser.warm_up()` and diagnosed the "
+        "demo record; the "
+        "limits are issue 14 §4's (≤ 1 s for ≤ 5,000 rows, ≤ 5 s for ≤ 50,000; the 5,308-sample case is "
+        "held to 1 s).  The last column is a whole `faultiso diagnose FILE` process on the first seed's record, "
+        "imports and the compiled kernels' loading included: what a technician at a fresh shell waits for.",
+        "",
+        wst.render(raw, markdown=True),
     ]
 
 

@@ -194,6 +194,7 @@ def bench_page(
                                        help="A --json result of 'faultiso bench accuracy --dataset "
                                             "datasets/benchmark/realistic' (optional)."),
     design_json: str = typer.Option(None, "--design", help="A --json result of 'faultiso bench design' (optional)."),
+    worst_json: str = typer.Option(None, "--worst", help="A --json result of 'faultiso bench worst' (optional)."),
 ):
     """Generate docs/benchmarks.md from saved benchmark results."""
     import json
@@ -219,7 +220,8 @@ def bench_page(
                        limits_raw=load(limits_json) if limits_json else None,
                        extra_accuracy=[load(p) for p in more_accuracy],
                        realistic_raw=load(realistic_json) if realistic_json else None,
-                       design_raw=load(design_json) if design_json else None)
+                       design_raw=load(design_json) if design_json else None,
+                       worst_raw=load(worst_json) if worst_json else None)
     with open(output, "w") as fh:
         fh.write(text)
     typer.echo(f"wrote {output} ({len(text.splitlines())} lines)")
@@ -408,6 +410,54 @@ def bench_limits(
             json.dump(raw, fh, indent=1, allow_nan=False)
             fh.write("\n")
     typer.echo(render(raw, markdown=True))
+
+
+@bench_app.command("worst")
+@guarded()
+def bench_worst(
+    shapes: str = typer.Option("", "--shapes", help="Comma-separated shapes to time (default: all; see "
+                               "faultiso.bench.worst.SHAPES)."),
+    repeat: int = typer.Option(5, "--repeat", min=1, help="Records (seeds) of each shape."),
+    profile: str = typer.Option("totem3000", "--profile", help="The profile diagnosed with."),
+    no_fresh: bool = typer.Option(False, "--no-fresh", help="Skip the whole-process 'faultiso diagnose' timing."),
+    json_path: str = typer.Option("", "--json", help="Also write the raw result to this file (for 'faultiso bench "
+                                  "page --worst')."),
+):
+    """The costliest record shapes (1-s step at 75° N, jittered time bases with turns, 50,000 samples), timed
+    against issue 14 §4: ≤ 1 s for ≤ 5,000 rows, ≤ 5 s for ≤ 50,000."""
+    import json
+    import shlex
+    import sys
+    from pathlib import Path
+
+    from faultiso.bench.limits import _datasets
+    from faultiso.bench.worst import SHAPES, render, run_worst
+
+    try:
+        _datasets()
+    except FileNotFoundError as exc:
+        raise typer.BadParameter(str(exc), param_hint="the working directory") from None
+    if json_path and not Path(json_path).resolve().parent.is_dir():
+        raise typer.BadParameter(f"the directory of --json {json_path} does not exist; create it first",
+                                 param_hint="--json")
+    chosen = [c.strip() for c in shapes.split(",") if c.strip()] or list(SHAPES)
+    unknown = [c for c in chosen if c not in SHAPES]
+    if unknown:
+        raise typer.BadParameter(f"unknown shape(s) {', '.join(unknown)}; choose among {', '.join(SHAPES)}",
+                                 param_hint="--shapes")
+
+    def progress(what):
+        if sys.stderr.isatty():
+            sys.stderr.write(f"measuring {what}\n")
+
+    raw = run_worst(tuple(chosen), repeat=repeat, profile=profile, fresh_process=not no_fresh, progress=progress)
+    raw["command"] = "faultiso " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    if json_path:
+        raw["json_path"] = json_path
+        with _open_json(json_path, "w") as fh:
+            json.dump(raw, fh, indent=1, allow_nan=False)
+            fh.write("\n")
+    typer.echo(render(raw))
 
 
 def _open_json(path: str, mode: str):

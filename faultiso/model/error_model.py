@@ -178,6 +178,75 @@ def transition(f: np.ndarray, h_s: float) -> tuple[np.ndarray, np.ndarray]:
     return _transition_cached(np.ascontiguousarray(f, dtype=float).tobytes(), round(float(h_s), 9))
 
 
+#: Largest ‖F_b‖₁·h [-] for which :func:`transitions` sums the Taylor series; a longer step
+#: goes to :func:`transition` (scipy's Padé expm).
+TAYLOR_THETA = 1.0
+#: Relative size of the first Taylor term left out [-]: below double precision's rounding.
+TAYLOR_TAIL = 1e-17
+
+
+def _series_balanced(fb: np.ndarray, norm: float, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Φ_b(h) and Γ_b(h) of the balanced F_b by their Taylor series, for ‖F_b h‖₁ ≤ TAYLOR_THETA."""
+    theta = norm * float(h.max()) if len(h) else 0.0
+    order, term = 1, theta
+    while term > TAYLOR_TAIL:
+        order += 1
+        term *= theta / order
+    f_pow = np.empty((order + 1, N_STATES, N_STATES))
+    f_pow[0] = np.eye(N_STATES)
+    for k in range(1, order + 1):
+        f_pow[k] = fb @ f_pow[k - 1]
+    k = np.arange(order + 1)
+    fact = np.cumprod(np.maximum(k, 1)).astype(float)                 # k!
+    coef_phi = np.power(h[:, None], k[None, :]) / fact[None, :]       # h^k/k!
+    coef_gamma = coef_phi * (h[:, None] / (k + 1)[None, :])           # h^{k+1}/(k+1)!
+    return np.tensordot(coef_phi, f_pow, axes=(1, 0)), np.tensordot(coef_gamma, f_pow, axes=(1, 0))
+
+
+def transitions(f: np.ndarray, h_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`transition` over many step lengths at once: Φ and Γ, shapes (K, 7, 7).
+
+    F is constant, so Φ(h) = Σ_k h^k/k! F^k and Γ(h) = Σ_k h^{k+1}/(k+1)! F^k: the powers of F
+    are formed once and every step is a weighted sum of them, one product for all the
+    steps (an unevenly sampled run has a different length at almost every step).  In the
+    balanced coordinates of :func:`_balancing` ‖F_b‖₁ ≈ 3 ω_s, so a 10-s step has
+    ‖F_b h‖₁ ≈ 0.03; the series is summed until its first term left out,
+    θ^N/N!, is below :data:`TAYLOR_TAIL` (θ = max ‖F_b h‖₁ ≤ :data:`TAYLOR_THETA`, where
+    it agrees with a 40-digit expm to 3e-16; tests/model/test_propagation_routes.py holds
+    it to scipy's).  A longer step h = jΔ + r is composed from a grid of Δ (θ = 1/2):
+    Φ(h) = Φ(Δ)^j Φ(r) and Γ(h) = Γ(jΔ) + Φ(jΔ) Γ(r), Γ(jΔ) = Γ((j−1)Δ) + Φ((j−1)Δ) Γ(Δ) —
+    the flow property of the exact solution, in balanced coordinates.
+    """
+    h = np.asarray(h_s, dtype=float).ravel()
+    d = _balancing(f)
+    fb = (d[:, None] * f) / d[None, :]
+    phi = np.empty((len(h), N_STATES, N_STATES))
+    gamma = np.empty((len(h), N_STATES, N_STATES))
+    norm = float(np.abs(fb).sum(axis=0).max()) or 1.0
+    series = norm * h <= TAYLOR_THETA
+    if series.any():
+        phi[series], gamma[series] = _series_balanced(fb, norm, h[series])
+    if not series.all():
+        hl = h[~series]
+        grid = 0.5 * TAYLOR_THETA / norm                            # Δ [s]
+        j = np.floor(hl / grid).astype(np.int64)
+        rest = np.clip(hl - j * grid, 0.0, grid)
+        (phi_d,), (gam_d,) = _series_balanced(fb, norm, np.array([grid]))
+        n_grid = int(j.max()) + 1
+        phi_g = np.empty((n_grid, N_STATES, N_STATES))
+        gam_g = np.empty((n_grid, N_STATES, N_STATES))
+        phi_g[0], gam_g[0] = np.eye(N_STATES), 0.0
+        for k in range(1, n_grid):
+            phi_g[k] = phi_d @ phi_g[k - 1]
+            gam_g[k] = gam_g[k - 1] + phi_g[k - 1] @ gam_d
+        phi_r, gam_r = _series_balanced(fb, norm, rest)
+        phi[~series] = phi_g[j] @ phi_r
+        gamma[~series] = gam_g[j] + phi_g[j] @ gam_r
+    # Undo the balancing: Φ = D⁻¹ Φ_b D, Γ = D⁻¹ Γ_b D.
+    scale = d[None, None, :] / d[None, :, None]
+    return phi * scale, gamma * scale
+
+
 def tilt_to_euler_error(heading_rad: float, pitch_rad: float) -> np.ndarray:
     """Matrix mapping ψ_n [rad] to Euler-angle errors (roll, pitch, heading) [rad].
 

@@ -41,6 +41,7 @@ from faultiso.model.error_model import (
     dynamics_matrix,
     input_matrix_n,
     transition,
+    transitions,
 )
 from faultiso.protocol import Position, Protocol, Run
 from faultiso.records.schema import ALL_CHANNELS
@@ -375,8 +376,10 @@ def _run_state_sensitivity(run: Run, f: np.ndarray, mechanization: str,
     initial attitude errors as ψ_n(0).  Evenly sampled runs take a vectorised route
     through cached stacks of Φ(kh) and Γ(kh), restricted to the states asked for (a
     velocity-only record needs 2 of the 7), position by position where the table moves
-    (instantaneously); a run with a measured attitude track, or unevenly sampled, is
-    propagated sample by sample (a track's states cached by run).  All are exact.
+    (instantaneously); a run with a measured attitude track, or unevenly sampled, goes
+    segment by segment, every sample from its segment's start in one product
+    (:func:`_run_state_sensitivity_segmentwise`; a track's states cached by run).  All
+    are exact, and each is held to the sample-by-sample propagation by a property test.
     """
     h = _uniform_step(run.time_s)
     if h is not None and len(run.positions) == 1 and run.track is None and run.time_s[0] >= 0.0:
@@ -397,7 +400,7 @@ def _run_state_sensitivity(run: Run, f: np.ndarray, mechanization: str,
     if run.track is None and h is not None and run.time_s[0] >= 0.0:
         return _run_state_sensitivity_piecewise(run, f, mechanization, tuple(rows), columns, lat_rad, alt_m, h)
     if run.track is None:
-        return _run_state_sensitivity_stepwise(run, f, mechanization, columns, lat_rad, alt_m)[:, list(rows), :]
+        return _run_state_sensitivity_segmentwise(run, f, mechanization, columns, lat_rad, alt_m)[:, list(rows), :]
     return _track_run_states(run, f, mechanization, columns, lat_rad, alt_m)[:, list(rows), :]
 
 
@@ -459,18 +462,75 @@ _TRACK_STATES_LOCK = threading.Lock()
 
 def _track_run_states(run: Run, f: np.ndarray, mechanization: str, columns: _Columns,
                       lat_rad: float, alt_m: float) -> np.ndarray:
-    """:func:`_run_state_sensitivity_stepwise` of a run with a track, cached by run identity."""
+    """:func:`_run_state_sensitivity_segmentwise` of a run with a track, cached by run identity."""
     key = (id(run), np.ascontiguousarray(f).tobytes(), mechanization, columns.bases, lat_rad, alt_m)
     with _TRACK_STATES_LOCK:
         hit = _TRACK_STATES.get(key)
     if hit is not None and hit[0] is run:
         return hit[1]
-    out = _run_state_sensitivity_stepwise(run, f, mechanization, columns, lat_rad, alt_m)
+    out = _run_state_sensitivity_segmentwise(run, f, mechanization, columns, lat_rad, alt_m)
     out.setflags(write=False)
     with _TRACK_STATES_LOCK:
         if len(_TRACK_STATES) >= _TRACK_STATES_SIZE:
             _TRACK_STATES.pop(next(iter(_TRACK_STATES)))
         _TRACK_STATES[key] = (run, out)
+    return out
+
+
+def _run_state_sensitivity_segmentwise(run: Run, f: np.ndarray, mechanization: str,
+                                       columns: _Columns = _CORE_COLUMNS, lat_rad: float = 0.0,
+                                       alt_m: float = 0.0) -> np.ndarray:
+    """:func:`_run_state_sensitivity_stepwise`, segment by segment: shape (samples, 7, bases).
+
+    Within a segment of :func:`run_segments` (a table position, or a sub-step of a track)
+    F and the input B = G U are constant, so each sample follows from the state at the
+    segment's start s_p (time t_p) in closed form, x(t_i) = Φ(t_i − t_p) s_p + Γ(t_i − t_p) B,
+    with every Φ, Γ of the segment formed in one call (:func:`~faultiso.model.error_model.transitions`);
+    only the segments are visited in Python, not the samples.  An unevenly sampled run
+    (a bus timestamped on arrival: every step its own length) then costs about what an
+    evenly sampled one does.  A sample at a segment's end belongs to that segment (the
+    state is continuous), as in the step-by-step route.
+    """
+    t = np.asarray(run.time_s, dtype=float)
+    n = len(t)
+    nb = len(columns.bases)
+    out = np.empty((n, N_STATES, nb))
+    s = np.zeros((N_STATES, nb))
+    starts, poses, pose0 = run_segments(run, mechanization, lat_rad, alt_m)
+    s[I_PSI_N : I_PSI_D + 1, :] = columns.initial_tilt(pose0)
+    if run.track is not None:
+        u = columns.sensor_inputs_many(poses)
+        inputs = np.array([input_matrix_n(pose.dcm_np) for pose in poses]) @ u
+    else:
+        inputs = np.array([input_matrix_n(pose.dcm_np) @ columns.sensor_inputs(pose) for pose in poses])
+    k0 = 0
+    while k0 + 1 < len(starts) and starts[k0 + 1] <= 0.0:    # the segment in force at time 0
+        k0 += 1
+    # Segment k (from k0) is integrated from t_k (0 for the first) to its end e_k (the next
+    # segment's start; +∞ for the last).  A sample at t belongs to the first segment whose
+    # end is ≥ t; samples at or before 0 hold the initial state.
+    seg_t = np.maximum(np.asarray(starts[k0:], dtype=float), 0.0)
+    seg_t[0] = 0.0
+    seg_e = np.append(seg_t[1:], np.inf)
+    first = int(np.searchsorted(t, 0.0, side="right"))
+    out[:first] = s
+    if first == n:
+        return out
+    seg_of = np.searchsorted(seg_e, t[first:], side="left")          # segment of each later sample
+    last = int(seg_of[-1])
+    # Every Φ, Γ the run needs, in one call: each sample's from its segment's start, and each
+    # segment's whole length (to carry the state to the next start).
+    tau = np.concatenate([t[first:] - seg_t[seg_of], seg_e[:last] - seg_t[:last]])
+    phis, gams = transitions(f, np.round(tau, 9))
+    m = n - first
+    bounds = np.searchsorted(seg_of, np.arange(last + 2), side="left")  # samples of segment k: bounds[k]:bounds[k+1]
+    for k in range(last + 1):
+        b = inputs[k0 + k]
+        i, j = int(bounds[k]), int(bounds[k + 1])
+        if j > i:
+            out[first + i : first + j] = phis[i:j] @ s + gams[i:j] @ b
+        if k < last:
+            s = phis[m + k] @ s + gams[m + k] @ b
     return out
 
 
@@ -480,7 +540,10 @@ def _run_state_sensitivity_stepwise(run: Run, f: np.ndarray, mechanization: str,
     """State sensitivity of one run to the base parameters of ``columns`` in SI: shape
     (samples, 7, bases), each column per SI unit of its parameter (m/s², rad/s, rad, …).
     Propagated exactly between samples and the segments of :func:`run_segments` (table
-    positions, and sub-steps through a moving table), never by Euler steps.
+    positions, and sub-steps through a moving table), never by Euler steps: one
+    :func:`~faultiso.model.error_model.transition` (scipy's expm) per step.  The reference
+    route: the faster ones are held to it by property tests
+    (tests/model/test_propagation_routes.py).
     """
     t = run.time_s
     n = len(t)

@@ -66,6 +66,7 @@ the diagnosis measures (docs/theory.md, "The stochastic error model").
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -190,6 +191,33 @@ def continuous_noise(g: np.ndarray, noise: ProcessNoise) -> np.ndarray:
     return qc
 
 
+#: The four white-noise sources of Q_c, in the order of :func:`continuous_noise_parts` and
+#: :func:`source_variances`: accelerometer VRW, gyro ARW, accelerometer bias walk, gyro RRW.
+N_SOURCES = 4
+
+
+def continuous_noise_parts(g: np.ndarray) -> np.ndarray:
+    """(4, 13, 13): G_X Q_c G_Xᵀ of each noise source at unit spectral density, so that
+    :func:`continuous_noise` is ``Σ_i source_variances(noise)[i] · parts[i]``.
+
+    Q_d is linear in Q_c (Van Loan 1978, §2: Q_d = ∫ Φ Q_c Φᵀ), so a run's transitions
+    are discretised once per source and every process-noise level is a weighted sum of
+    the four tables (the noise-level search of :mod:`faultiso.estimate.noise_levels` asks
+    for six levels of the same runs)."""
+    parts = np.zeros((N_SOURCES, N_AUGMENTED, N_AUGMENTED))
+    parts[0, :N_STATES, :N_STATES] = g[:, :3] @ g[:, :3].T
+    parts[1, :N_STATES, :N_STATES] = g[:, 3:] @ g[:, 3:].T
+    parts[2, I_BA:I_BG, I_BA:I_BG] = np.eye(3)
+    parts[3, I_BG:, I_BG:] = np.eye(3)
+    return parts
+
+
+def source_variances(noise: ProcessNoise) -> np.ndarray:
+    """(4,): the spectral densities N_a², N_g², K_a², K_g² of the sources of
+    :func:`continuous_noise_parts` [SI²]."""
+    return np.array([noise.accel_vrw, noise.gyro_arw, noise.accel_bias_walk, noise.gyro_rrw]) ** 2
+
+
 def balancing(f: np.ndarray) -> np.ndarray:
     """Diagonal scaling D of the augmented state (X_b = D X) that makes D F_X D⁻¹ ≈ ω_s.
 
@@ -232,6 +260,82 @@ def discretise(fx: np.ndarray, qc: np.ndarray, d: np.ndarray, h_s: float) -> tup
     """
     return _discretise_cached(np.ascontiguousarray(fx).tobytes(), np.ascontiguousarray(qc).tobytes(),
                               np.ascontiguousarray(d).tobytes(), round(float(h_s), 9))
+
+
+#: Largest ‖F_b‖₁·h [-] for which a step is discretised by its Taylor series
+#: (:func:`discretise_steps`); a longer step goes to scipy's expm (Van Loan's block form).
+TAYLOR_THETA = 1.0
+#: Relative size of the first Taylor term left out [-]: below double precision's rounding.
+TAYLOR_TAIL = 1e-17
+
+
+def _taylor_order(theta: float) -> int:
+    """The number of terms N such that the Lyapunov series' first term left out,
+    (2θ)^N / (N+1)!, is below :data:`TAYLOR_TAIL` (it bounds the exponential's as well)."""
+    n, term = 1, 2.0 * theta
+    while term / (n + 1) > TAYLOR_TAIL:
+        n += 1
+        term *= 2.0 * theta / n
+    return n + 1
+
+
+def discretise_steps(fx: np.ndarray, qc_parts: np.ndarray, d: np.ndarray,
+                     h_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Φ_b and the Q_d,b of each noise source over each of the steps ``h_s`` at one table
+    position, in balanced coordinates: shapes (K, 13, 13) and (K, 4, 13, 13).
+
+    F_X is constant over a position, so Φ(h) = Σ_k h^k/k! F^k and
+    Q_d(h) = Σ_k h^{k+1}/(k+1)! L^k(Q_c), with L(X) = F X + X Fᵀ the Lyapunov operator
+    (e^{Fs} Q_c e^{Fᵀs} has the derivative L applied to it, so its Taylor coefficients are
+    L^k(Q_c)/k!; integrating term by term gives Q_d).  The powers do not depend on h: one
+    set of matrix products serves every step of the position, and the steps are summed
+    in one product — which is what makes an unevenly sampled run (every step a different
+    length) cost about as much as an evenly sampled one.  In balanced coordinates
+    ‖F_b‖₁ ≈ 3 ω_s, so a 10-s step has ‖F_b h‖₁ ≈ 0.04 and 12 terms reach rounding
+    (:data:`TAYLOR_TAIL`); a step with ‖F_b h‖₁ > :data:`TAYLOR_THETA` is discretised by
+    scipy's Padé expm of Van Loan's block matrix instead (as :func:`discretise`).
+    """
+    h = np.asarray(h_s, dtype=float).ravel()
+    fb = (d[:, None] * fx) / d[None, :]
+    qb = d[None, :, None] * qc_parts * d[None, None, :]
+    n = N_AUGMENTED
+    phi = np.empty((len(h), n, n))
+    q = np.empty((len(h), N_SOURCES, n, n))
+    norm = float(np.abs(fb).sum(axis=0).max())
+    series = norm * h <= TAYLOR_THETA
+    if series.any():
+        hs = h[series]
+        order = _taylor_order(norm * float(hs.max()))
+        f_pow = np.empty((order + 1, n, n))
+        c_pow = np.empty((order + 1, N_SOURCES, n, n))
+        f_pow[0] = np.eye(n)
+        c_pow[0] = qb
+        for k in range(1, order + 1):
+            f_pow[k] = fb @ f_pow[k - 1]
+            fc = fb[None] @ c_pow[k - 1]
+            c_pow[k] = fc + np.swapaxes(fc, -1, -2)
+        k = np.arange(order + 1)
+        fact = np.cumprod(np.maximum(k, 1)).astype(float)                # k!
+        coef_phi = np.power(hs[:, None], k[None, :]) / fact[None, :]     # h^k/k!
+        coef_q = coef_phi * (hs[:, None] / (k + 1)[None, :])             # h^{k+1}/(k+1)!
+        phi[series] = np.tensordot(coef_phi, f_pow, axes=(1, 0))
+        qq = np.tensordot(coef_q, c_pow, axes=(1, 0))
+        q[series] = 0.5 * (qq + np.swapaxes(qq, -1, -2))
+    for i in np.flatnonzero(~series):
+        # Van Loan's block matrix per source, each Q_c scaled to unit size first (Q_d is
+        # linear in it): the Padé expm's scaling is chosen from the whole block's norm, and a
+        # large Q block would cost Φ accuracy.  Φ itself from F alone.
+        phi[i] = scipy.linalg.expm(fb * h[i])
+        for s in range(N_SOURCES):
+            size = float(np.abs(qb[s]).max()) or 1.0
+            m = np.zeros((2 * n, 2 * n))
+            m[:n, :n] = -fb * h[i]
+            m[:n, n:] = qb[s] / size * h[i]
+            m[n:, n:] = fb.T * h[i]
+            e = scipy.linalg.expm(m)
+            qq = phi[i] @ e[:n, n:] * size
+            q[i, s] = 0.5 * (qq + qq.T)
+    return phi, q
 
 
 # ----------------------------------------------------------------------------------------
@@ -352,12 +456,18 @@ def whiten_levels(sens, columns: np.ndarray, r_var_rows: np.ndarray, noises,
         rows[sens.row_channel[in_run], sens.row_sample[in_run]] = in_run
         if np.any(rows < 0):
             raise ValueError(f"run {run.run_id!r}: every channel must have a row for every sample")
-        # The transitions and output rows do not depend on the levels (Φ is Q-free): the
-        # first level's; each level has its own Q_d table and initial covariance.
-        tables = [_run_tables(run, protocol.mechanization, f, d, noises[c], sens.channels) for c in coloured]
-        step_trans, phi_tab, _, step_pos, h_tab, _ = tables[0]
-        q_tabs = np.stack([t[2] for t in tables])
-        p0s = np.stack([t[5] for t in tables])
+        # The transitions and output rows do not depend on the levels (Φ is Q-free), and
+        # Q_d is linear in the sources' spectral densities: one set of tables per run, each
+        # level's Q_d a weighted sum of the sources' (continuous_noise_parts).
+        step_trans, phi_tab, q_parts, step_pos, h_tab = _run_transitions(run, protocol.mechanization, f, d,
+                                                                         sens.channels)
+        # The cached tables are read-only; the compiled filter gets writable copies, or numba
+        # would compile (and cache) a second, read-only specialisation of it.
+        step_trans, phi_tab, step_pos, h_tab = (np.array(a) for a in (step_trans, phi_tab, step_pos, h_tab))
+        weights = np.stack([source_variances(noises[c]) for c in coloured])
+        q_tabs = np.ascontiguousarray(np.einsum("ls,tsab->ltab", weights, q_parts))
+        q_tabs = 0.5 * (q_tabs + np.swapaxes(q_tabs, -1, -2))
+        p0s = np.stack([_initial_covariance(noises[c], d) for c in coloured])
         log_det += filter_levels(phi_tab, q_tabs, step_trans, h_tab, step_pos, rows, r_var, ~skip, p0s, cols,
                                  outs, s_outs)
     for i, c in enumerate(coloured):
@@ -367,14 +477,53 @@ def whiten_levels(sens, columns: np.ndarray, r_var_rows: np.ndarray, noises,
     return results
 
 
-def _run_tables(run, mechanization: str, f: np.ndarray, d: np.ndarray, noise: ProcessNoise, channels):
-    """The filter's tables for one run, in balanced coordinates.
+def _initial_covariance(noise: ProcessNoise, d: np.ndarray) -> np.ndarray:
+    """P0 (13 × 13) of a run in balanced coordinates: the turn-on biases, drawn afresh at
+    each navigation start; the error states start at zero (they are the parameters')."""
+    p0 = np.zeros((N_AUGMENTED, N_AUGMENTED))
+    for i in range(3):
+        p0[I_BA + i, I_BA + i] = (noise.accel_turn_on * d[I_BA + i]) ** 2
+        p0[I_BG + i, I_BG + i] = (noise.gyro_turn_on * d[I_BG + i]) ** 2
+    return p0
 
-    Returns (step_trans, Φ table, Q table, step_pos, H table, P0): the transition into
+
+#: Recent runs' filter tables, by run identity (each entry holds its Run, so an identity is
+#: never reused while cached): a diagnosis whitens the same runs at up to eight levels in
+#: four calls (the datasheet's, the level search's, the fit's).  An unevenly sampled run of
+#: 2,500 samples holds about 17 MB of tables, so few are kept.
+_TRANSITIONS: dict = {}
+_TRANSITIONS_SIZE = 8
+_TRANSITIONS_LOCK = threading.Lock()
+
+
+def _run_transitions(run, mechanization: str, f: np.ndarray, d: np.ndarray, channels):
+    """:func:`_run_tables` of a run, cached by run identity."""
+    key = (id(run), mechanization, np.ascontiguousarray(f).tobytes(), np.ascontiguousarray(d).tobytes(),
+           tuple(channels))
+    with _TRANSITIONS_LOCK:
+        hit = _TRANSITIONS.get(key)
+    if hit is not None and hit[0] is run:
+        return hit[1]
+    tables = _run_tables(run, mechanization, f, d, channels)
+    for a in tables:
+        a.setflags(write=False)
+    with _TRANSITIONS_LOCK:
+        if len(_TRANSITIONS) >= _TRANSITIONS_SIZE:
+            _TRANSITIONS.pop(next(iter(_TRANSITIONS)))
+        _TRANSITIONS[key] = (run, tables)
+    return tables
+
+
+def _run_tables(run, mechanization: str, f: np.ndarray, d: np.ndarray, channels):
+    """The filter's tables for one run, in balanced coordinates, for every process-noise level.
+
+    Returns (step_trans, Φ table, Q-parts table, step_pos, H table): the transition into
     sample i is the table entry ``step_trans[i]`` (−1: none, the sample is at the time of the
-    previous one), and sample i reads its channels through the H rows of position
-    ``step_pos[i]``.  A step that spans a table move is split at the move and its pieces
-    composed: Φ = Φ₂Φ₁, Q = Φ₂Q₁Φ₂ᵀ + Q₂.
+    previous one), with Φ and the Q_d of each noise source at unit spectral density (shape
+    (entries, 4, 13, 13), see :func:`continuous_noise_parts`), and sample i reads its
+    channels through the H rows of position ``step_pos[i]``.  A step that spans a table
+    move is split at the move and its pieces composed: Φ = Φ₂Φ₁, Q = Φ₂Q₁Φ₂ᵀ + Q₂ (for each
+    source: the composition is linear in Q).
     """
     from faultiso.model.sensitivity import sensor_dcm_np
 
@@ -383,7 +532,7 @@ def _run_tables(run, mechanization: str, f: np.ndarray, d: np.ndarray, noise: Pr
     for pos in positions:
         g = input_matrix_n(sensor_dcm_np(pos, mechanization))
         fxs.append(augmented_dynamics(f, g))
-        qcs.append(continuous_noise(g, noise))
+        qcs.append(continuous_noise_parts(g))
     starts = np.array([p.start_s for p in positions])
     t = np.asarray(run.time_s, dtype=float)
     # Position in force at each sample (the last that has started).
@@ -393,10 +542,6 @@ def _run_tables(run, mechanization: str, f: np.ndarray, d: np.ndarray, noise: Pr
     for j, pos in enumerate(positions):
         for c, ch in enumerate(channels):
             h_tab[j, c] = output_row(ch, pos, mechanization) * d_inv    # h_b = h D⁻¹
-    p0 = np.zeros((N_AUGMENTED, N_AUGMENTED))
-    for i in range(3):
-        p0[I_BA + i, I_BA + i] = (noise.accel_turn_on * d[I_BA + i]) ** 2
-        p0[I_BG + i, I_BG + i] = (noise.gyro_turn_on * d[I_BG + i]) ** 2
 
     # Transitions, one table entry per distinct step shape: (length, position) for a step
     # inside one position (almost all of them), the pieces for a step that spans a move.
@@ -405,38 +550,46 @@ def _run_tables(run, mechanization: str, f: np.ndarray, d: np.ndarray, noise: Pr
     first_cut = np.searchsorted(starts, t_prev, side="right")      # first start after t_prev
     spans = (first_cut < len(starts)) & (starts[np.minimum(first_cut, len(starts) - 1)] < t)
     pos_prev = np.clip(first_cut - 1, 0, None)
-    table: dict = {}
-    phis, qs = [], []
     step_trans = np.full(len(t), -1, dtype=np.int64)
-
-    def entry(pieces):
-        key = tuple((round(h, 9), j) for h, j in pieces)
-        idx = table.get(key)
-        if idx is None:
-            phi = np.eye(N_AUGMENTED)
-            q = np.zeros((N_AUGMENTED, N_AUGMENTED))
-            for h, j in pieces:
-                ph, qq = discretise(fxs[j], qcs[j], d, h)
-                phi = ph @ phi
-                q = ph @ q @ ph.T + qq
-            idx = len(phis)
-            table[key] = idx
-            phis.append(phi)
-            qs.append(0.5 * (q + q.T))
-        return idx
+    # Table blocks, each (entries, 13, 13) and (entries, 4, 13, 13), joined at the end.
+    phi_blocks = [np.zeros((0, N_AUGMENTED, N_AUGMENTED))]
+    q_blocks = [np.zeros((0, N_SOURCES, N_AUGMENTED, N_AUGMENTED))]
+    n_entries = 0
 
     moving = h_step > 0
     simple = moving & ~spans
     if simple.any():
+        # The steps inside one position, by position: all their lengths in one call.
         keys = np.column_stack([np.round(h_step[simple], 9), pos_prev[simple]])
         uniq, inverse = np.unique(keys, axis=0, return_inverse=True)
-        ids = np.array([entry([(float(h), int(j))]) for h, j in uniq], dtype=np.int64)
+        ids = np.empty(len(uniq), dtype=np.int64)
+        for j in np.unique(uniq[:, 1]).astype(np.int64):
+            at = np.flatnonzero(uniq[:, 1] == j)
+            phi_j, q_j = discretise_steps(fxs[j], qcs[j], d, uniq[at, 0])
+            ids[at] = n_entries + np.arange(len(at))
+            n_entries += len(at)
+            phi_blocks.append(phi_j)
+            q_blocks.append(q_j)
         step_trans[simple] = ids[inverse.ravel()]
+    table: dict = {}
     for i in np.flatnonzero(moving & spans):
-        step_trans[i] = entry(_pieces(float(t_prev[i]), float(t[i]), starts))
-    phi_tab = np.ascontiguousarray(np.array(phis) if phis else np.zeros((0, N_AUGMENTED, N_AUGMENTED)))
-    q_tab = np.ascontiguousarray(np.array(qs) if qs else np.zeros((0, N_AUGMENTED, N_AUGMENTED)))
-    return step_trans, phi_tab, q_tab, step_pos, np.ascontiguousarray(h_tab), p0
+        pieces = _pieces(float(t_prev[i]), float(t[i]), starts)
+        key = tuple((round(h, 9), j) for h, j in pieces)
+        if key not in table:
+            phi = np.eye(N_AUGMENTED)
+            q = np.zeros((N_SOURCES, N_AUGMENTED, N_AUGMENTED))
+            for h, j in pieces:
+                ph, qq = discretise_steps(fxs[j], qcs[j], d, np.array([h]))
+                phi = ph[0] @ phi
+                q = ph[0][None] @ q @ ph[0].T[None] + qq[0]
+            table[key] = n_entries
+            n_entries += 1
+            phi_blocks.append(phi[None])
+            q_blocks.append(q[None])
+        step_trans[i] = table[key]
+    phi_tab = np.ascontiguousarray(np.concatenate(phi_blocks))
+    q_tab = np.ascontiguousarray(np.concatenate(q_blocks))
+    return step_trans, phi_tab, q_tab, step_pos, np.ascontiguousarray(h_tab)
 
 
 def _pieces(t0: float, t1: float, starts: np.ndarray) -> list[tuple[float, int]]:
@@ -469,12 +622,17 @@ def output_covariance(sens, r_var_rows: np.ndarray, noise: ProcessNoise, run: in
 __all__ = [
     "NO_PROCESS_NOISE",
     "N_AUGMENTED",
+    "N_SOURCES",
     "ProcessNoise",
     "Whitened",
     "augmented_dynamics",
     "continuous_noise",
+    "continuous_noise_parts",
     "discretise",
+    "discretise_steps",
     "output_covariance",
     "output_row",
+    "source_variances",
     "whiten",
+    "whiten_levels",
 ]

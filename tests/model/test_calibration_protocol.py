@@ -138,8 +138,8 @@ def test_a_track_runs_states_are_built_once_and_shared_between_channel_sets(monk
     pf = load_protocol_file(CALIBRATION)
     names = tuple(n for n in load_profile("totem3000").fit_parameters(pf.protocol) if "@" not in n)
     calls = []
-    real = S._run_state_sensitivity_stepwise
-    monkeypatch.setattr(S, "_run_state_sensitivity_stepwise", lambda *a, **k: calls.append(1) or real(*a, **k))
+    real = S._run_state_sensitivity_segmentwise
+    monkeypatch.setattr(S, "_run_state_sensitivity_segmentwise", lambda *a, **k: calls.append(1) or real(*a, **k))
     S._TRACK_STATES.clear()
     vel = sensitivity_matrix(pf.protocol, names, ("vn", "ve"))
     att = sensitivity_matrix(pf.protocol, names, ("vn", "ve", "roll", "pitch", "heading"))

@@ -145,6 +145,23 @@ def test_covariance_matches_lyapunov_reference(channels):
     np.testing.assert_allclose(l_inv @ ref @ l_inv.T, np.eye(len(in_run)), atol=1e-6)
 
 
+def test_covariance_of_an_unevenly_sampled_run_matches_lyapunov_reference():
+    """An unevenly sampled run (every step a different length, one 300-s gap beyond the
+    Taylor route's reach, a tilted move inside the run): Σ from the filter, whose steps are
+    discretised together (discretise_steps), equals Σ from the Lyapunov ODE."""
+    rng = np.random.default_rng(11)
+    t = np.concatenate([np.sort(rng.uniform(0.0, 1500.0, 30)), [1800.0]])
+    pos = (Position(0.0, 30.0, 3.0, 1.5), Position(905.0, 120.0, 3.0, 1.5))
+    protocol = Protocol(52.0, (Run("r1", t, pos),))
+    channels = ("vn", "ve")
+    sens = sensitivity_matrix(protocol, channels=channels)
+    noise = ProcessNoise.from_datasheet(SHEET)
+    r = 1e-6
+    sigma = output_covariance(sens, np.full(len(sens.row_run), r), noise, run=0)
+    ref = _dense_reference(protocol, channels, r, noise, run=0)
+    assert np.abs(sigma - ref).max() <= 1e-7 * np.abs(ref).max()
+
+
 def test_skipped_rows_are_left_out():
     """A skipped row neither appears nor updates the filter: the rest is whitened as if the
     sample were missing (the same as the whitening of the run without that row)."""
