@@ -124,8 +124,15 @@ def _fresh_process_s(df, profile: str) -> tuple[float, str]:
         df.to_csv(path, index=False)
         cmd = [sys.executable, "-c", "import sys; from faultiso.cli import main; sys.exit(main())",
                "diagnose", path, "--profile", profile, "--format", "json", "-o", os.path.join(tmp, "out.json")]
+        # The child imports the faultiso this process runs (not one its working directory
+        # or an inherited PYTHONPATH would put first), from a neutral working directory.
+        import faultiso
+
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join([os.path.dirname(os.path.dirname(os.path.abspath(faultiso.__file__))),
+                                             *filter(None, [env.get("PYTHONPATH")])])
         t0 = time.perf_counter()
-        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False, cwd=tmp, env=env)
         wall = time.perf_counter() - t0
     return wall, f"exit {proc.returncode}"
 

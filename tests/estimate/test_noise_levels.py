@@ -84,6 +84,29 @@ def test_a_bus_glitch_does_not_move_the_levels(units):
     assert got["accel"] == pytest.approx(clean["accel"], rel=0.1)
 
 
+def test_a_glitch_at_a_runs_first_or_last_sample_is_screened(units):
+    """A spike on the first or the last sample of a run is screened like any other (the
+    running median's ends are carried along the end's median step, not padded with the edge
+    sample, which made it its own median): the levels stay the clean record's and the rows
+    are outliers.  Before, one -7.35 m/s spike at a run's start drove a white-noise record's
+    levels to 1.41 × the datasheet (datasets/benchmark B-0123)."""
+    d = Diagnoser("totem3000")
+    df = units[1.0][0]
+    clean = d.diagnose(df)
+    spiked = df.copy()
+    first = spiked.index[spiked["run_id"] == spiked["run_id"].iloc[0]][0]
+    last = spiked.index[spiked["run_id"] == spiked["run_id"].iloc[-1]][-1]
+    spiked.loc[first, "vn_mps"] -= 7.0                   # bus glitches at a run's ends [m/s]
+    spiked.loc[last, "ve_mps"] += 3.0
+    got = d.diagnose(spiked)
+    levels, clean_levels = got.fit["process_noise_levels"], clean.fit["process_noise_levels"]
+    assert levels["gyro"] == pytest.approx(clean_levels["gyro"], rel=0.05)
+    assert levels["accel"] == pytest.approx(clean_levels["accel"], rel=0.1)
+    assert levels["reml_gain"] == pytest.approx(clean_levels["reml_gain"], abs=1.0)
+    assert got.fit["outliers"] >= clean.fit["outliers"] + 2 and not got.fit["misfit"]
+    assert got.verdict == clean.verdict
+
+
 def _system(seed=0):
     prof = faultiso.load_profile("totem3000")
     sens = sensitivity_matrix(PROTOCOL, tuple(prof.tolerances), ("vn", "ve"))

@@ -141,3 +141,30 @@ def test_quantised_output_floors_sigma():
     y = np.round((0.5 * np.sin(2 * np.pi * t / 5064.0) + rng.normal(0, 0.001, t.size)) / q) * q
     assert detect_quantum(y) == pytest.approx(q, rel=1e-9)
     assert estimate_noise(y).sigma >= q / np.sqrt(12) - 1e-12
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(5, 60), st.floats(-1.0, 1.0), st.floats(-0.05, 0.05), st.sampled_from([0, 1, -2, -1]),
+       st.floats(1.0, 10.0), st.integers(0, 2**31 - 1))
+def test_running_median_sees_a_glitch_at_either_end(m, offset, slope, where, size, seed):
+    """The 5-point running median of a sloped, noisy run-channel with one glitch at one of its
+    two end samples on either side stays near the signal there (within one step of it, as a
+    glitch moves it a little), so the 5 σ screen catches the glitch (≥ 100 σ), and it stays
+    near the genuine end samples without one; elsewhere it is the centred median.  The
+    bounds are those measured in running_median5's docstring with a margin (a genuine end
+    sample beyond 5 σ has a chance of 2e-5, which a property test would meet)."""
+    from faultiso.estimate.engine import running_median5
+
+    rng = np.random.default_rng(seed)
+    sigma = 0.01
+    clean = offset + slope * np.arange(m) + rng.normal(0.0, sigma, m)
+    med = running_median5(clean)
+    for i in (0, 1, m - 2, m - 1):
+        assert abs(clean[i] - med[i]) < 6 * sigma
+    y = clean.copy()
+    y[where] += size
+    med = running_median5(y)
+    assert abs(med[where] - (offset + slope * (where % m))) < 15 * sigma
+    assert abs(y[where] - med[where]) > 5 * sigma
+    window = np.lib.stride_tricks.sliding_window_view(y, 5)
+    np.testing.assert_array_equal(med[2 : m - 2], np.median(window, axis=1))
