@@ -365,12 +365,25 @@ def _extra_accuracy_section(raw: dict, calibration: str) -> list[str]:
         f"- date: {raw['date']}; {raw['workers']} worker process(es); {raw['elapsed_s']:.0f} s in all",
         f"- code: {_source_line(raw)}",
         "- command: `" + (raw.get("command") or "faultiso bench accuracy") + "`",
+        *([f"- profile: {desc}"] if (desc := _profile_description(raw["profile"])) else []),
         "",
         "Methods and definitions as in the first accuracy section.",
         "",
         acc.render(raw, summary, markdown=True),
         "",
     ]
+
+
+def _profile_description(spec: str) -> str | None:
+    """The description of the profile a result was measured with (a built-in's name or a TOML
+    path from the checkout), or None where it can no longer be loaded (a file since moved)."""
+    from faultiso.errors import FaultisoError
+    from faultiso.verdict.profiles import load_profile
+
+    try:
+        return load_profile(spec).description or None
+    except (FaultisoError, OSError):
+        return None
 
 
 def _design_section(raw: dict) -> list[str]:

@@ -26,22 +26,24 @@ def test_benchmarks_page_is_generated_from_the_saved_results():
         pytest.skip("benchmark results not saved in this checkout")
     audit, cli = DOCS / "benchmarks" / "audit.json", DOCS / "benchmarks" / "cli.json"
     limits = DOCS / "benchmarks" / "limits.json"
-    extra = [DOCS / "benchmarks" / "accuracy_white.json.gz"]
+    extra = [DOCS / "benchmarks" / "accuracy_white.json.gz", DOCS / "benchmarks" / "realistic_nuisances_off.json.gz"]
     realistic = DOCS / "benchmarks" / "realistic.json.gz"
     design = DOCS / "benchmarks" / "design.json"
+    worst = DOCS / "benchmarks" / "worst.json"
     expected = render_page(_load(acc), _load(spd), audit_raw=_load(audit) if audit.exists() else None,
                            cli_raw=_load(cli) if cli.exists() else None,
                            limits_raw=_load(limits) if limits.exists() else None,
                            extra_accuracy=[_load(p) for p in extra if p.exists()],
                            realistic_raw=_load(realistic) if realistic.exists() else None,
-                           design_raw=_load(design) if design.exists() else None)
+                           design_raw=_load(design) if design.exists() else None,
+                           worst_raw=_load(worst) if worst.exists() else None)
     assert page.read_text(encoding="utf-8") == expected, (
         "docs/benchmarks.md differs from the page its saved results render; regenerate it with "
         "'faultiso bench page docs/benchmarks/accuracy.json.gz docs/benchmarks/speed.json "
         "docs/benchmarks/audit.json --cli docs/benchmarks/cli.json --limits docs/benchmarks/limits.json "
-        "--accuracy docs/benchmarks/accuracy_white.json.gz --realistic docs/benchmarks/realistic.json.gz "
-        "--design docs/benchmarks/design.json "
-        "-o docs/benchmarks.md'")
+        "--accuracy docs/benchmarks/accuracy_white.json.gz --accuracy docs/benchmarks/realistic_nuisances_off.json.gz "
+        "--realistic docs/benchmarks/realistic.json.gz --design docs/benchmarks/design.json "
+        "--worst docs/benchmarks/worst.json -o docs/benchmarks.md'")
 
 
 def test_audit_section_states_the_fleet_targets():
