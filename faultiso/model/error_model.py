@@ -185,8 +185,10 @@ TAYLOR_THETA = 1.0
 TAYLOR_TAIL = 1e-17
 
 
-def _series_balanced(fb: np.ndarray, norm: float, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Φ_b(h) and Γ_b(h) of the balanced F_b by their Taylor series, for ‖F_b h‖₁ ≤ TAYLOR_THETA."""
+def _series_balanced(fb: np.ndarray, norm: float, h_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Φ_b(h) and Γ_b(h) of the balanced F_b [1/s] by their Taylor series, for step lengths
+    ``h_s`` [s] with ‖F_b h‖₁ ≤ TAYLOR_THETA (``norm`` = ‖F_b‖₁ [1/s])."""
+    h = h_s
     theta = norm * float(h.max()) if len(h) else 0.0
     order, term = 1, theta
     while term > TAYLOR_TAIL:
