@@ -192,7 +192,7 @@ def running_median5(v: np.ndarray) -> np.ndarray:
     Simulated with white noise of σ on sloped lines (4,000 run-channels of 5–60 samples,
     slopes up to 5 σ per sample): a genuine end sample was at most 4.4 σ from its
     reference (beyond 5 σ with probability 2e-5 in 200,000 pure-noise draws), and with a
-    1–10 m/s glitch on an end sample the reference stayed within 10 σ of the signal, so
+    1–10 m/s glitch on an end sample the reference stayed within 10.2 σ of the signal, so
     the 5 σ screen takes the glitch.
     """
     n = v.shape[-1]
