@@ -367,6 +367,54 @@ def bench_design(
     typer.echo(render(raw))
 
 
+def _checkout_and_json_dir(json_path: str) -> None:
+    """Usage errors a long measurement must meet before it starts: run from a checkout (the
+    shipped demo record), and a --json whose directory exists."""
+    from pathlib import Path
+
+    from faultiso.bench.limits import _datasets
+
+    try:
+        _datasets()
+    except FileNotFoundError as exc:
+        raise typer.BadParameter(str(exc), param_hint="the working directory") from None
+    if json_path and not Path(json_path).resolve().parent.is_dir():
+        raise typer.BadParameter(f"the directory of --json {json_path} does not exist; create it first",
+                                 param_hint="--json")
+
+
+def _chosen(spec: str, known, what: str, hint: str) -> list[str] | None:
+    """The comma-separated names of ``spec`` (None for empty: all), each one of ``known``."""
+    chosen = [c.strip() for c in spec.split(",") if c.strip()] or None
+    unknown = [c for c in chosen or () if c not in known]
+    if unknown:
+        raise typer.BadParameter(f"unknown {what}(s) {', '.join(unknown)}; choose among {', '.join(known)}",
+                                 param_hint=hint)
+    return chosen
+
+
+def _progress(what) -> None:
+    """The progress line of a long measurement, on a terminal only."""
+    import sys
+
+    if sys.stderr.isatty():
+        sys.stderr.write(f"measuring {what}\n")
+
+
+def _save_raw(raw: dict, json_path: str) -> None:
+    """The raw result with the command that made it, written to --json (if given)."""
+    import json
+    import shlex
+    import sys
+
+    raw["command"] = "faultiso " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    if json_path:
+        raw["json_path"] = json_path
+        with _open_json(json_path, "w") as fh:
+            json.dump(raw, fh, indent=1, allow_nan=False)
+            fh.write("\n")
+
+
 @bench_app.command("limits")
 @guarded()
 def bench_limits(
@@ -379,36 +427,12 @@ def bench_limits(
 ):
     """What the records layer's limits cost: gzip bombs, stray quotes, a 1 M-sample Parquet record, epoch times
     (docs/records.md, "Limits"); each case in a fresh interpreter for its own peak memory."""
-    import json
-    import shlex
-    import sys
-    from pathlib import Path
+    from faultiso.bench.limits import CASES, render, run_limits
 
-    from faultiso.bench.limits import CASES, _datasets, render, run_limits
-
-    try:
-        _datasets()
-    except FileNotFoundError as exc:
-        raise typer.BadParameter(str(exc), param_hint="the working directory") from None
-    if json_path and not Path(json_path).resolve().parent.is_dir():
-        raise typer.BadParameter(f"the directory of --json {json_path} does not exist; create it first",
-                                 param_hint="--json")
-    chosen = [c.strip() for c in cases.split(",") if c.strip()] or None
-    unknown = [c for c in chosen or () if c not in CASES]
-    if unknown:
-        raise typer.BadParameter(f"unknown case(s) {', '.join(unknown)}; choose among {', '.join(CASES)}",
-                                 param_hint="--cases")
-
-    def progress(case):
-        if sys.stderr.isatty():
-            sys.stderr.write(f"measuring {case}\n")
-
-    raw = run_limits(workdir, chosen, progress)
-    raw["command"] = "faultiso " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    if json_path:
-        with _open_json(json_path, "w") as fh:
-            json.dump(raw, fh, indent=1, allow_nan=False)
-            fh.write("\n")
+    _checkout_and_json_dir(json_path)
+    chosen = _chosen(cases, CASES, "case", "--cases")
+    raw = run_limits(workdir, chosen, _progress)
+    _save_raw(raw, json_path)
     typer.echo(render(raw, markdown=True))
 
 
@@ -425,38 +449,12 @@ def bench_worst(
 ):
     """The costliest record shapes (1-s step at 75° N, jittered time bases with turns, 50,000 samples), timed
     against issue 14 §4: ≤ 1 s for ≤ 5,000 rows, ≤ 5 s for ≤ 50,000."""
-    import json
-    import shlex
-    import sys
-    from pathlib import Path
-
-    from faultiso.bench.limits import _datasets
     from faultiso.bench.worst import SHAPES, render, run_worst
 
-    try:
-        _datasets()
-    except FileNotFoundError as exc:
-        raise typer.BadParameter(str(exc), param_hint="the working directory") from None
-    if json_path and not Path(json_path).resolve().parent.is_dir():
-        raise typer.BadParameter(f"the directory of --json {json_path} does not exist; create it first",
-                                 param_hint="--json")
-    chosen = [c.strip() for c in shapes.split(",") if c.strip()] or list(SHAPES)
-    unknown = [c for c in chosen if c not in SHAPES]
-    if unknown:
-        raise typer.BadParameter(f"unknown shape(s) {', '.join(unknown)}; choose among {', '.join(SHAPES)}",
-                                 param_hint="--shapes")
-
-    def progress(what):
-        if sys.stderr.isatty():
-            sys.stderr.write(f"measuring {what}\n")
-
-    raw = run_worst(tuple(chosen), repeat=repeat, profile=profile, fresh_process=not no_fresh, progress=progress)
-    raw["command"] = "faultiso " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    if json_path:
-        raw["json_path"] = json_path
-        with _open_json(json_path, "w") as fh:
-            json.dump(raw, fh, indent=1, allow_nan=False)
-            fh.write("\n")
+    _checkout_and_json_dir(json_path)
+    chosen = _chosen(shapes, SHAPES, "shape", "--shapes") or list(SHAPES)
+    raw = run_worst(tuple(chosen), repeat=repeat, profile=profile, fresh_process=not no_fresh, progress=_progress)
+    _save_raw(raw, json_path)
     typer.echo(render(raw))
 
 

@@ -11,7 +11,6 @@ that row metadata.
 
 from __future__ import annotations
 
-import threading
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -43,6 +42,7 @@ from faultiso.model.error_model import (
     transition,
     transitions,
 )
+from faultiso.model.run_cache import RunCache
 from faultiso.protocol import Position, Protocol, Run
 from faultiso.records.schema import ALL_CHANNELS
 from faultiso.units import DEG
@@ -453,28 +453,25 @@ def _run_state_sensitivity_piecewise(run: Run, f: np.ndarray, mechanization: str
 #: Recent runs with a measured table attitude and their state sensitivities (all 7 states),
 #: by run identity: the costliest build (every sub-step of the track propagated), which a
 #: diagnosis asks for again when its advice re-analyses protocols that keep the record's own
-#: runs (attitude outputs recorded, an extra tilted run).  Each entry holds its Run, so an
-#: identity is never reused while cached.
-_TRACK_STATES: dict = {}
-_TRACK_STATES_SIZE = 16
-_TRACK_STATES_LOCK = threading.Lock()
+#: runs (attitude outputs recorded, an extra tilted run).
+_TRACK_STATES = RunCache(16)
 
 
 def _track_run_states(run: Run, f: np.ndarray, mechanization: str, columns: _Columns,
                       lat_rad: float, alt_m: float) -> np.ndarray:
     """:func:`_run_state_sensitivity_segmentwise` of a run with a track, cached by run identity."""
-    key = (id(run), np.ascontiguousarray(f).tobytes(), mechanization, columns.bases, lat_rad, alt_m)
-    with _TRACK_STATES_LOCK:
-        hit = _TRACK_STATES.get(key)
-    if hit is not None and hit[0] is run:
-        return hit[1]
-    out = _run_state_sensitivity_segmentwise(run, f, mechanization, columns, lat_rad, alt_m)
-    out.setflags(write=False)
-    with _TRACK_STATES_LOCK:
-        if len(_TRACK_STATES) >= _TRACK_STATES_SIZE:
-            _TRACK_STATES.pop(next(iter(_TRACK_STATES)))
-        _TRACK_STATES[key] = (run, out)
-    return out
+    key = (np.ascontiguousarray(f).tobytes(), mechanization, columns.bases, lat_rad, alt_m)
+    return _TRACK_STATES.get(run, key, lambda: _run_state_sensitivity_segmentwise(run, f, mechanization, columns,
+                                                                                 lat_rad, alt_m))
+
+
+def _segment_inputs(columns: _Columns, poses, tracked: bool) -> np.ndarray:
+    """B = G U of every segment of :func:`run_segments`: shape (segments, 7, bases) [SI]; a
+    track's sub-steps all at once."""
+    if tracked:
+        u = columns.sensor_inputs_many(poses)
+        return np.array([input_matrix_n(pose.dcm_np) for pose in poses]) @ u
+    return np.array([input_matrix_n(pose.dcm_np) @ columns.sensor_inputs(pose) for pose in poses])
 
 
 def _run_state_sensitivity_segmentwise(run: Run, f: np.ndarray, mechanization: str,
@@ -498,11 +495,7 @@ def _run_state_sensitivity_segmentwise(run: Run, f: np.ndarray, mechanization: s
     s = np.zeros((N_STATES, nb))
     starts, poses, pose0 = run_segments(run, mechanization, lat_rad, alt_m)
     s[I_PSI_N : I_PSI_D + 1, :] = columns.initial_tilt(pose0)
-    if run.track is not None:
-        u = columns.sensor_inputs_many(poses)
-        inputs = np.array([input_matrix_n(pose.dcm_np) for pose in poses]) @ u
-    else:
-        inputs = np.array([input_matrix_n(pose.dcm_np) @ columns.sensor_inputs(pose) for pose in poses])
+    inputs = _segment_inputs(columns, poses, run.track is not None)
     k0 = 0
     while k0 + 1 < len(starts) and starts[k0 + 1] <= 0.0:    # the segment in force at time 0
         k0 += 1
@@ -552,12 +545,7 @@ def _run_state_sensitivity_stepwise(run: Run, f: np.ndarray, mechanization: str,
     s = np.zeros((N_STATES, nb))
     starts, poses, pose0 = run_segments(run, mechanization, lat_rad, alt_m)
     s[I_PSI_N : I_PSI_D + 1, :] = columns.initial_tilt(pose0)
-    if run.track is not None:  # a track's sub-steps: all inputs at once
-        u = columns.sensor_inputs_many(poses)
-        g = np.array([input_matrix_n(pose.dcm_np) for pose in poses])
-        inputs = list(g @ u)
-    else:
-        inputs = [input_matrix_n(pose.dcm_np) @ columns.sensor_inputs(pose) for pose in poses]
+    inputs = _segment_inputs(columns, poses, run.track is not None)
     k_pos = 0
     # Advance to the first position in force at time 0 (positions may start before 0).
     while k_pos + 1 < len(starts) and starts[k_pos + 1] <= 0.0:

@@ -66,7 +66,6 @@ the diagnosis measures (docs/theory.md, "The stochastic error model").
 from __future__ import annotations
 
 import math
-import threading
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -87,6 +86,7 @@ from faultiso.model.error_model import (
     dynamics_matrix,
     input_matrix_n,
 )
+from faultiso.model.run_cache import RunCache
 from faultiso.units import DEG, DEG_PER_H, DEG_PER_H_PER_RTH, DEG_PER_RTH, MICRO_G, UG_PER_RTH, UG_PER_RTHZ
 
 #: Number of states of a run's augmented error state: 7 error states, 3 + 3 random biases.
@@ -487,31 +487,16 @@ def _initial_covariance(noise: ProcessNoise, d: np.ndarray) -> np.ndarray:
     return p0
 
 
-#: Recent runs' filter tables, by run identity (each entry holds its Run, so an identity is
-#: never reused while cached): a diagnosis whitens the same runs at up to eight levels in
-#: four calls (the datasheet's, the level search's, the fit's).  An unevenly sampled run of
-#: 2,500 samples holds about 17 MB of tables, so few are kept.
-_TRANSITIONS: dict = {}
-_TRANSITIONS_SIZE = 8
-_TRANSITIONS_LOCK = threading.Lock()
+#: Recent runs' filter tables, by run identity: a diagnosis whitens the same runs at up to
+#: eight levels in four calls (the datasheet's, the level search's, the fit's).  An unevenly
+#: sampled run of 2,500 samples holds about 17 MB of tables, so few are kept.
+_TRANSITIONS = RunCache(8)
 
 
 def _run_transitions(run, mechanization: str, f: np.ndarray, d: np.ndarray, channels):
-    """:func:`_run_tables` of a run, cached by run identity."""
-    key = (id(run), mechanization, np.ascontiguousarray(f).tobytes(), np.ascontiguousarray(d).tobytes(),
-           tuple(channels))
-    with _TRANSITIONS_LOCK:
-        hit = _TRANSITIONS.get(key)
-    if hit is not None and hit[0] is run:
-        return hit[1]
-    tables = _run_tables(run, mechanization, f, d, channels)
-    for a in tables:
-        a.setflags(write=False)
-    with _TRANSITIONS_LOCK:
-        if len(_TRANSITIONS) >= _TRANSITIONS_SIZE:
-            _TRANSITIONS.pop(next(iter(_TRANSITIONS)))
-        _TRANSITIONS[key] = (run, tables)
-    return tables
+    """:func:`_run_tables` of a run, cached by run identity (read-only)."""
+    key = (mechanization, np.ascontiguousarray(f).tobytes(), np.ascontiguousarray(d).tobytes(), tuple(channels))
+    return _TRANSITIONS.get(run, key, lambda: _run_tables(run, mechanization, f, d, channels))
 
 
 def _run_tables(run, mechanization: str, f: np.ndarray, d: np.ndarray, channels):
